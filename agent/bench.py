@@ -480,7 +480,10 @@ def _report(cfg: RobotConfig, world: World, candidates: Candidates, cache: ViewC
     from mocks.world import optimal_viewpoint
 
     k = camera_intrinsics(cfg)
-    optimal = {s.name: optimal_viewpoint(s, k.fy, k.height, cfg.planner.optimal_ratio) for s in world.pois()}
+    optimal_poses = {}
+    for sign in world.pois():
+        x, y, yaw = optimal_viewpoint(sign, k.fy, k.height, cfg.planner.optimal_ratio)
+        optimal_poses[sign.name] = {"x": x, "y": y, "yaw_deg": math.degrees(yaw)}
     complete = len(cache.views) == candidates.views
     full_count = (sum(p is not None for p in (candidates.pair(i, cache.views[i // len(candidates.pois)])
                                               for i in range(candidates.count))) if complete else None)
@@ -489,14 +492,14 @@ def _report(cfg: RobotConfig, world: World, candidates: Candidates, cache: ViewC
         mine = [results[v.key][p.index] for p in pairs]
         variant_reports[v.key] = {"variant": v.as_dict(), "method": v.method, "depth": v.depth,
                                   **bench_report.summarise(mine, candidates.pois),
-                                  "speed": bench_report.speed(mine), "pairs": mine}
+                                  "speed": bench_report.speed(mine), "by_start": bench_report.by_start(mine, optimal_poses),
+                                  "pairs": mine}
     episodes_s = times["episodes_wall_s"]
     cpu_per_pair = sum(v["speed"]["episode_cpu_s_mean"] or 0.0 for v in variant_reports.values())
     return {
         "command": _command(**args), "seed": seed, "workers": workers, "limited": limit is not None,
         "pairs": len(pairs), "test_set_pairs": full_count, "pois": candidates.pois,
-        "optimal_viewpoints": {n: {"x": x, "y": y, "yaw_deg": math.degrees(yaw)} for n, (x, y, yaw) in
-                               optimal.items()},
+        "optimal_viewpoints": optimal_poses,
         "test_set": {"candidates": candidates.count, "views": candidates.views, "views_cached": len(cache.views),
                      "cache": str(cache.path), "pairs_per_poi": {n: sum(p.poi == n for p in pairs)
                                                                  for n in candidates.pois}},

@@ -130,6 +130,36 @@ def speed(results: Sequence[Result]) -> dict[str, Any]:
             "episode_cpu_s_mean": _mean(r.get("cpu_time_s") for r in results)}
 
 
+# Where the misses are: the start's distance to the optimal viewpoint and the sign's visible share at the start.
+START_DISTANCE_EDGES_M = (5.0, 10.0, 15.0)
+START_VISIBILITY_EDGES = (0.5, 0.999)  # under half, half or more, whole sign in view
+
+
+def start_distance_m(result: Result, optimal_viewpoints: dict[str, dict[str, float]]) -> float:
+    """How far the start (the base's position) is from the optimal viewpoint of the pair's POI."""
+    s, o = result["start_pose"], optimal_viewpoints[result["poi"]]
+    return math.hypot(o["x"] - s["x"], o["y"] - s["y"])
+
+
+def by_band(results: Sequence[Result], value, edges: Sequence[float]) -> list[dict[str, Any]]:
+    """Pairs split at `edges` by `value(result)` (a band holds low <= value < high), each band's pair count and
+    pooled accuracies."""
+    bounds = [-math.inf, *edges, math.inf]
+    bands = []
+    for low, high in zip(bounds[:-1], bounds[1:]):
+        mine = [r for r in results if low <= value(r) < high]
+        bands.append({"low": None if low == -math.inf else low, "high": None if high == math.inf else high,
+                      "pair_count": len(mine), **{name: percent([flag(r) for r in mine])
+                                                 for name, flag in METRICS.items()}})
+    return bands
+
+
+def by_start(results: Sequence[Result], optimal_viewpoints: dict[str, dict[str, float]]
+             ) -> dict[str, list[dict[str, Any]]]:
+    return {"distance_m": by_band(results, lambda r: start_distance_m(r, optimal_viewpoints), START_DISTANCE_EDGES_M),
+            "visible_fraction": by_band(results, lambda r: r["start_visible_fraction"], START_VISIBILITY_EDGES)}
+
+
 def _mean(values: Iterable[float | None]) -> float | None:
     kept = [float(v) for v in values if v is not None]
     return float(np.mean(kept)) if kept else None
@@ -243,11 +273,33 @@ def markdown(report: dict[str, Any]) -> str:
         lines.append(_row([key, _num(v["perception_step_ms_median"], 0), _num(v["perception_step_ms_p95"], 0),
                            str(v["observations"]), _num(v["loop_rate_hz_median"], 1),
                            _num(v["episode_wall_s_median"]), _num(v["episode_cpu_s_mean"])]))
+    with_bands = [(k, s) for k, s in variants.items() if s.get("by_start")]
+    if with_bands:
+        lines += ["", "## Where the misses are", "",
+                  "Distance accuracy, paper criterion (%), by the start's distance to the optimal viewpoint and by "
+                  "the share of the sign in view at the start."]
+        for name, unit in (("distance_m", "m"), ("visible_fraction", "visible")):
+            bands = with_bands[0][1]["by_start"][name]
+            lines += ["", _row(["", *(_band_label(b, unit) for b in bands)]), _row(["---"] * (len(bands) + 1)),
+                      _row(["pairs", *(str(b["pair_count"]) for b in bands)])]
+            lines += [_row([k, *(_pct(b["distance_accuracy_paper"]) for b in s["by_start"][name])])
+                      for k, s in with_bands]
     lines += ["", "## Why pairs missed the paper criterion", ""]
     for key, s in variants.items():
         if s["failure_reasons"]:
             lines.append(f"- **{key}**: " + "; ".join(f"{f['reason']} ({f['pairs']})" for f in s["failure_reasons"]))
     return "\n".join(lines) + "\n"
+
+
+def _band_label(band: dict[str, Any], unit: str) -> str:
+    low, high = band["low"], band["high"]
+    if unit == "visible":  # edges as START_VISIBILITY_EDGES: under half, half or more, the whole sign
+        if high is None:
+            return "whole sign"
+        return f"< {100 * high:.0f} %" if low is None else f">= {100 * low:.0f} %, not whole"
+    if low is None:
+        return f"< {high:g} {unit}"
+    return f">= {low:g} {unit}" if high is None else f"{low:g}–{high:g} {unit}"
 
 
 # --- plot -------------------------------------------------------------------------------------------------------

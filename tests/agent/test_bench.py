@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from agent.bench import Candidates, ViewCache, boxes_overlap, run_viewpoint_bench, select_pairs, select_variants
-from agent.bench_report import (PAPER_CRITERION, STRICT_CRITERION, failure_reasons, reached, summarise,
-                                template_matched)
+from agent.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, failure_reasons, reached,
+                                summarise, template_matched)
 from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
 from mocks.world import load_world
 
@@ -84,6 +84,22 @@ def test_failure_reasons_group_by_outcome_and_masked_reason():
     assert failure_reasons(results) == [{"reason": "failed: lost after # re-plan(s)", "pairs": 2},
                                         {"reason": "failed: POI not found after a full turn", "pairs": 2},
                                         {"reason": "done", "pairs": 1}]
+
+
+def test_breakdown_bands_by_start_distance_and_visible_share():
+    optimal = {"A": {"x": 0.0, "y": 0.0, "yaw_deg": 90.0}}
+
+    def at(x: float, visible: float, pos: float) -> dict:
+        return _result("A", pos, 1.0) | {"start_pose": {"x": x, "y": 0.0, "yaw_deg": 0.0},
+                                         "start_visible_fraction": visible}
+
+    results = [at(-3.0, 0.2, 0.5), at(5.0, 1.0, 9.0), at(9.99, 0.5, 0.5), at(12.0, 0.7, 0.5), at(40.0, 1.0, 0.5)]
+    bands = by_start(results, optimal)
+    distance = [(b["low"], b["high"], b["pair_count"], b["distance_accuracy_paper"]) for b in bands["distance_m"]]
+    # a band holds low <= d < high: 5.0 m starts the second band; the unbounded ends are None
+    assert distance == [(None, 5.0, 1, 100.0), (5.0, 10.0, 2, 50.0), (10.0, 15.0, 1, 100.0), (15.0, None, 1, 100.0)]
+    visible = [(b["pair_count"], b["distance_accuracy_paper"]) for b in bands["visible_fraction"]]
+    assert visible == [(1, 100.0), (2, 100.0), (2, 50.0)]
 
 
 # --- variants ---------------------------------------------------------------------------------------------------
@@ -215,6 +231,9 @@ def test_small_run_report_matches_metrics_recomputed_from_its_pairs(small_run):
         assert v["speed"]["perception_step_ms_median"] == pytest.approx(statistics.median(steps))
         assert v["speed"]["loop_rate_hz_median"] == pytest.approx(
             statistics.median(e["loop_rate_hz"] for r in pairs for e in r["executions"]))
+        bands = v["by_start"]["distance_m"]
+        assert sum(b["pair_count"] for b in bands) == len(pairs)
+        assert bands == by_start(pairs, report["optimal_viewpoints"])["distance_m"]
     assert report["speed"]["episodes"] == 6 and report["speed"]["episodes_per_s"] > 0
 
 
