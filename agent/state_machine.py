@@ -20,6 +20,7 @@ from agent.executor import ExecutionFault, ExecutionReport, Executor
 from agent.geometry import (CameraMount, PathCommand, PoiObservation, bearing_from_column, compose, facing_normal,
                             plan_path, wrap_angle)
 from agent.perception.pipeline import Perception, PoiSpec, Sighting
+from agent.perception.text_normalize import text_similarity
 from agent.run_log import RunLog
 from drivers.interfaces import Camera, DifferentialBase, Frame
 
@@ -247,16 +248,25 @@ class Agent:
         return wrap_angle(candidate.heading_rad - self.ctx.executor.odometry.total_yaw_rad)
 
     def _candidate(self, sighting: Sighting) -> "_Candidate | None":
-        """The view's best unaccepted candidate, if it is worth a closer look, with the heading it lies in."""
+        """The view's best unaccepted candidate, if it is worth a closer look, with the heading it lies in. Text
+        that reads closer to another known POI than to the target is that POI's sign ("LOTTERIA" while looking
+        for Lotte Tour): no candidate."""
         ctx = self.ctx
-        if sighting.found or not sighting.candidates or \
-                sighting.candidates[0].score < ctx.cfg.agent.approach_min_score:
+        if sighting.found:
             return None
-        top = sighting.candidates[0]
+        promising = (m for m in sighting.candidates if m.score >= ctx.cfg.agent.approach_min_score)
+        top = next((m for m in promising if not self._reads_as_other_poi(m.text)), None)
+        if top is None:
+            return None
         intr = ctx.last_frame.intrinsics
         bearing = bearing_from_column(float(np.mean(top.box.quad[:, 0])), intr.fx, intr.cx)
         return _Candidate(top.text, top.score, ctx.executor.odometry.total_yaw_rad + bearing,
                           ctx.perception.candidate_range_m(ctx.last_frame, top))
+
+    def _reads_as_other_poi(self, text: str) -> bool:
+        own = text_similarity(text, self.ctx.poi.text)
+        return any(text_similarity(text, spec.text) > own for name, spec in self.ctx.pois.items()
+                   if name != self.ctx.target)
 
     def _approach(self, cand: "_Candidate") -> None:
         """Face the best candidate and drive towards it, stopping short of it, so its text can be read."""

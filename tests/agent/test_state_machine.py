@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 import pytest
+import yaml
 
 from agent.config import DEFAULT_ROBOT_CONFIG, load_robot_config
 from agent.dry_run import SimSetup, run_episode
@@ -190,3 +191,33 @@ def test_off_normal_angle_is_the_viewing_angle(facade_deg, bearing_deg):
     for sign in (1, -1):
         obs = PoiObservation(b, 6.0, (sign * math.cos(back), sign * math.sin(back)), 0.1, None)
         assert math.degrees(_off_normal_rad(obs)) == pytest.approx(facade_deg, abs=1e-9)
+
+
+def _lookalike_world(tmp_path: Path, gs25_is_poi: bool):
+    """The tiny street plus a POI "GS25 SHOP" too small to read; the visible GS25 sign reads half like it."""
+    spec = yaml.safe_load(TINY_WORLD.read_text())
+    for sign in spec["signs"]:
+        if sign["text"] == "GS25":
+            sign["poi"] = gs25_is_poi
+    spec["signs"].append({"name": "GS25 SHOP", "text": "GS25 SHOP", "facade": "right_shop", "along_m": 10.0,
+                          "center_height_m": 2.6, "width_m": 0.3, "height_m": 0.06, "background_bgr": [200, 120, 20],
+                          "text_bgr": [255, 255, 255], "font": "FONT_HERSHEY_DUPLEX", "poi": True})
+    path = tmp_path / f"lookalike-{gs25_is_poi}.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    return SimSetup.build(load_robot_config(DEFAULT_ROBOT_CONFIG), load_world(path))
+
+
+@pytest.mark.parametrize("gs25_is_poi", [False, True])
+def test_a_sign_that_reads_as_another_poi_is_not_approached(tmp_path, gs25_is_poi):
+    """Looking for "GS25 SHOP", the GS25 sign is the best candidate; when GS25 is itself a known POI it is that
+    POI's sign, so the agent does not drive to it."""
+    start = (0.0, 2.0, math.radians(110))  # the GS25 sign in view
+    result = run_episode(_lookalike_world(tmp_path, gs25_is_poi), poi="GS25 SHOP", start=start, seed=0,
+                         run_dir=tmp_path / "run")
+    events = [json.loads(line) for line in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+    approached = [e["candidate"] for e in events if e["event"] == "approach"]
+    assert result["outcome"] == "failed" and "not found" in result["reason"]
+    if gs25_is_poi:
+        assert approached == []
+    else:  # the control: the same view with GS25 unknown is worth a closer look
+        assert approached and set(approached) == {"GS25"}
