@@ -19,6 +19,7 @@ from agent.config import RobotConfig
 from agent.executor import ExecutionFault, ExecutionReport, Executor
 from agent.geometry import (CameraMount, PathCommand, PoiObservation, bearing_from_column, compose, facing_normal,
                             plan_path, wrap_angle)
+from agent.perception.matching import PoiMatch
 from agent.perception.pipeline import Perception, PoiSpec, Sighting
 from agent.perception.text_normalize import text_similarity
 from agent.run_log import RunLog
@@ -252,10 +253,7 @@ class Agent:
         that reads closer to another known POI than to the target is that POI's sign ("LOTTERIA" while looking
         for Lotte Tour): no candidate."""
         ctx = self.ctx
-        if sighting.found:
-            return None
-        promising = (m for m in sighting.candidates if m.score >= ctx.cfg.agent.approach_min_score)
-        top = next((m for m in promising if not self._reads_as_other_poi(m.text)), None)
+        top = self._promising(sighting)
         if top is None:
             return None
         intr = ctx.last_frame.intrinsics
@@ -263,26 +261,53 @@ class Agent:
         return _Candidate(top.text, top.score, ctx.executor.odometry.total_yaw_rad + bearing,
                           ctx.perception.candidate_range_m(ctx.last_frame, top))
 
+    def _promising(self, sighting: Sighting) -> PoiMatch | None:
+        """The best unaccepted box scoring at least approach_min_score that does not read as another POI."""
+        if sighting.found:
+            return None
+        return next((m for m in sighting.candidates if m.score >= self.ctx.cfg.agent.approach_min_score
+                     and not self._reads_as_other_poi(m.text)), None)
+
     def _reads_as_other_poi(self, text: str) -> bool:
         own = text_similarity(text, self.ctx.poi.text)
         return any(text_similarity(text, spec.text) > own for name, spec in self.ctx.pois.items()
                    if name != self.ctx.target)
 
     def _approach(self, cand: "_Candidate") -> None:
-        """Face the best candidate and drive towards it, stopping short of it, so its text can be read."""
+        """Face the best candidate and go where it could be read: its own viewpoint, planned from a fresh look as if
+        it were the sign, or else straight towards it, stopping short of it."""
         ctx, agent_cfg = self.ctx, self.ctx.cfg.agent
         ctx.approaches += 1
         ctx.searches -= 1  # a closer look is not a loss of sight
-        distance = agent_cfg.approach_step_m
-        if cand.range_m is not None:
-            distance = min(distance, cand.range_m - agent_cfg.approach_standoff_m)
         ctx.log.event("approach", f"  no match in a full turn: approaching {cand.text!r} (score {cand.score:.2f}"
                       + (f", {cand.range_m:.1f} m away)" if cand.range_m else ")"), candidate=cand.text,
                       score=cand.score, range_m=cand.range_m)
         self._rotate(self._relative(cand), "face the candidate")
+        cmd = self._candidate_plan(self._observe())
+        if cmd is not None:
+            report = ctx.executor.execute(cmd, include_center=False)
+            ctx.executions.append(report)
+            ctx.log.event("motion", f"  to the candidate's viewpoint: {cmd.describe()}", command=cmd.as_dict(),
+                          report=report.as_dict())
+            return
+        distance = agent_cfg.approach_step_m
+        if cand.range_m is not None:
+            distance = min(distance, cand.range_m - agent_cfg.approach_standoff_m)
         if distance > 0:
             report = ctx.executor.drive(distance)
             ctx.log.event("motion", f"  drive {distance:.1f} m (closer look)", primitive=report.as_dict())
+
+    def _candidate_plan(self, sighting: Sighting) -> PathCommand | None:
+        """The path to the viewpoint of the fresh view's candidate, None when it has none, cannot be measured or
+        planned (or is the POI after all: SEARCH will see it again)."""
+        candidate = self._promising(sighting)
+        if candidate is None:
+            return None
+        obs = self.ctx.perception.measure_candidate(self.ctx.last_frame, candidate, self.ctx.poi)
+        try:
+            return None if obs is None else self._plan(obs, centre=False)
+        except ValueError:
+            return None
 
     def on_centralize(self) -> State:
         ctx = self.ctx

@@ -18,7 +18,7 @@ import numpy as np
 from agent.config import PerceptionConfig
 from agent.geometry import PoiObservation
 from agent.perception.matching import EmbeddingModel, PoiMatch, PoiMatcher, PoiSpec
-from agent.perception.measure import MeasureError, measure_poi, poi_depth
+from agent.perception.measure import MeasureError, Measurement, measure_poi, poi_depth
 from agent.perception.models import ensure_models, onnx_session
 from agent.perception.sources import DepthEstimator, NormalEstimator
 from agent.perception.text_detection import TextBox, TextDetector
@@ -98,21 +98,30 @@ class Perception:
             reason = (f"best candidate {top.text!r} scored {top.score:.2f} < {self.accept_score:.2f}"
                       if top.text else f"no readable text in frame ({len(boxes)} box(es), none read)")
             return Sighting(poi.name, False, reason, boxes, None, None, 0.0, timings, candidates)
-        with clock("depth"):
-            depth = self.depth.depth(frame)
-            normals = self.normals.normals(frame) if self.normals is not None else None
-        with clock("measure"):
-            try:
-                m = measure_poi(image, depth, frame.intrinsics, best.box.quad, normals,
-                                self.matcher.sign_to_text(poi))
-            except MeasureError as exc:
-                m = None
-                reason = f"matched {best.text!r} (score {best.score:.2f}) but {exc}"
-        if m is None:
+        try:
+            m = self._measure(frame, image, best, poi, clock)
+        except MeasureError as exc:
+            reason = f"matched {best.text!r} (score {best.score:.2f}) but {exc}"
             return Sighting(poi.name, True, reason, boxes, best, None, 0.0, timings, candidates)
         reason = f"matched {best.text!r} (score {best.score:.2f})"
         return Sighting(poi.name, True, reason, boxes, best, m.observation, best.score * m.confidence, timings,
                         candidates, m.details)
+
+    def measure_candidate(self, frame: Frame, candidate: PoiMatch, poi: PoiSpec) -> PoiObservation | None:
+        """A box that was not accepted, measured as if it were the POI's sign (None when it cannot be): where to
+        look from to read it."""
+        try:
+            return self._measure(frame, _checked_image(frame), candidate, poi, _Stopwatch({})).observation
+        except MeasureError:
+            return None
+
+    def _measure(self, frame: Frame, image: np.ndarray, match: PoiMatch, poi: PoiSpec, clock: "_Stopwatch"
+                 ) -> Measurement:
+        with clock("depth"):
+            depth = self.depth.depth(frame)
+            normals = self.normals.normals(frame) if self.normals is not None else None
+        with clock("measure"):
+            return measure_poi(image, depth, frame.intrinsics, match.box.quad, normals, self.matcher.sign_to_text(poi))
 
     def candidate_range_m(self, frame: Frame, candidate: PoiMatch) -> float | None:
         """z-depth of a candidate box that was not accepted (median over the box), None where depth has none."""

@@ -70,6 +70,21 @@ def test_distractors_do_not_pass_for_the_poi(perception, street):
     assert set(s.timings_ms) == {"detect", "recognize", "match"}  # no depth is computed for nothing
 
 
+def test_an_unaccepted_candidate_is_measured_as_if_it_were_the_sign(perception, street):
+    """Where to look from to read a candidate: the CAFE box measured for Cafe Pascucci, like any sign."""
+    frame, drawn, normal = street
+    poi = PoiSpec("Cafe Pascucci", "Cafe Pascucci")
+    cafe = perception.observe(frame, poi).candidates[0]
+    o = perception.measure_candidate(frame, cafe, poi)
+    x0, y0, x1, y1 = cafe.box.bounds()
+    assert o.z_depth == pytest.approx(float(np.median(frame.depth_m[y0:y1, x0:x1])), rel=0.01)
+    assert math.degrees(math.acos(abs(float(np.dot(o.normal, normal))))) < 0.5
+    u = drawn[2].text_quad[:, 0].mean()
+    assert o.bearing == pytest.approx(math.atan2(-(u - INTR.cx) / INTR.fx, 1), abs=math.radians(0.5))
+    no_depth = replace(frame, depth_m=np.full((480, 640), np.inf, np.float32))
+    assert perception.measure_candidate(no_depth, cafe, poi) is None
+
+
 def test_a_frame_without_text(perception):
     s = perception.observe(Frame(textured_background(480, 640, seed=12), INTR, 0.0,
                                  np.full((480, 640), 5.0, np.float32)), PoiSpec("CU", "CU"))

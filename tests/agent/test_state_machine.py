@@ -219,5 +219,6 @@ def test_a_sign_that_reads_as_another_poi_is_not_approached(tmp_path, gs25_is_po
     assert result["outcome"] == "failed" and "not found" in result["reason"]
     if gs25_is_poi:
         assert approached == []
-    else:  # the control: the same view with GS25 unknown is worth a closer look
+    else:  # the control: the same view with GS25 unknown is worth a closer look, from the candidate's viewpoint
         assert approached and set(approached) == {"GS25"}
+        assert any("to the candidate's viewpoint" in e.get("message", "") for e in events)
