@@ -283,7 +283,10 @@ class Agent:
                       + (f", {cand.range_m:.1f} m away)" if cand.range_m else ")"), candidate=cand.text,
                       score=cand.score, range_m=cand.range_m)
         self._rotate(self._relative(cand), "face the candidate")
-        cmd = self._candidate_plan(self._observe())
+        sighting = self._observe()
+        if sighting.found:  # the fresh look read it: SEARCH starts from here and sees it again
+            return
+        cmd = self._candidate_plan(sighting)
         if cmd is not None:
             report = ctx.executor.execute(cmd, include_center=False)
             ctx.executions.append(report)
@@ -298,8 +301,8 @@ class Agent:
             ctx.log.event("motion", f"  drive {distance:.1f} m (closer look)", primitive=report.as_dict())
 
     def _candidate_plan(self, sighting: Sighting) -> PathCommand | None:
-        """The path to the viewpoint of the fresh view's candidate, None when it has none, cannot be measured or
-        planned (or is the POI after all: SEARCH will see it again)."""
+        """The path to the viewpoint of the view's best candidate, None when it has none or it cannot be measured
+        or planned."""
         candidate = self._promising(sighting)
         if candidate is None:
             return None
