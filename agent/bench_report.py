@@ -132,7 +132,8 @@ def speed(results: Sequence[Result]) -> dict[str, Any]:
 
 # Where the misses are: the start's distance to the optimal viewpoint and the sign's visible share at the start.
 START_DISTANCE_EDGES_M = (5.0, 10.0, 15.0)
-START_VISIBILITY_EDGES = (0.5, 0.999)  # under half, half or more, whole sign in view
+START_VISIBILITY_EDGES = (0.5, 0.999)
+START_VISIBILITY_LABELS = ("< 50 %", ">= 50 %, not whole", "whole sign")  # one per band of the edges above
 
 
 def start_distance_m(result: Result, optimal_viewpoints: dict[str, dict[str, float]]) -> float:
@@ -278,9 +279,11 @@ def markdown(report: dict[str, Any]) -> str:
         lines += ["", "## Where the misses are", "",
                   "Distance accuracy, paper criterion (%), by the start's distance to the optimal viewpoint and by "
                   "the share of the sign in view at the start."]
-        for name, unit in (("distance_m", "m"), ("visible_fraction", "visible")):
-            bands = with_bands[0][1]["by_start"][name]
-            lines += ["", _row(["", *(_band_label(b, unit) for b in bands)]), _row(["---"] * (len(bands) + 1)),
+        first = with_bands[0][1]["by_start"]
+        for name, labels in (("distance_m", [_metres_label(b) for b in first["distance_m"]]),
+                             ("visible_fraction", START_VISIBILITY_LABELS)):
+            bands = first[name]
+            lines += ["", _row(["", *labels]), _row(["---"] * (len(bands) + 1)),
                       _row(["pairs", *(str(b["pair_count"]) for b in bands)])]
             lines += [_row([k, *(_pct(b["distance_accuracy_paper"]) for b in s["by_start"][name])])
                       for k, s in with_bands]
@@ -291,15 +294,11 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _band_label(band: dict[str, Any], unit: str) -> str:
+def _metres_label(band: dict[str, Any]) -> str:
     low, high = band["low"], band["high"]
-    if unit == "visible":  # edges as START_VISIBILITY_EDGES: under half, half or more, the whole sign
-        if high is None:
-            return "whole sign"
-        return f"< {100 * high:.0f} %" if low is None else f">= {100 * low:.0f} %, not whole"
     if low is None:
-        return f"< {high:g} {unit}"
-    return f">= {low:g} {unit}" if high is None else f"{low:g}–{high:g} {unit}"
+        return f"< {high:g} m"
+    return f">= {low:g} m" if high is None else f"{low:g}–{high:g} m"
 
 
 # --- plot -------------------------------------------------------------------------------------------------------
