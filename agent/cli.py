@@ -191,6 +191,34 @@ def _json_option(parser: argparse.ArgumentParser, help: str = "machine-readable 
     parser.add_argument("--json", action="store_true", help=help)
 
 
+def _world_option(parser: argparse.ArgumentParser, default: Path) -> None:
+    parser.add_argument("--world", type=Path, default=default, metavar="FILE",
+                        help=f"simulated street, a world YAML file (default: {_shown(default)})")
+
+
+def _robot_config_option(parser: argparse.ArgumentParser, default: Path | None = None) -> None:
+    """--config, required when there is no default (the real-hardware commands never guess a robot)."""
+    shown = f" (default: {_shown(default)})" if default is not None else ""
+    parser.add_argument("--config", type=Path, default=default, required=default is None, metavar="FILE",
+                        help=f"robot config YAML: camera, mount, base, limits, depth source{shown}")
+
+
+def _seed_option(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--seed", type=int, default=0, help=f"seed of {what} (default 0)")
+
+
+def _out_option(parser: argparse.ArgumentParser, default: Path, what: str) -> None:
+    parser.add_argument("--out", type=Path, default=default, metavar="DIR", help=f"{what} (default {default})")
+
+
+def _shown(path: Path) -> str:
+    """A default path as a user would type it: relative to the working directory when it lies below it."""
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
 
@@ -204,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("config", help="validate robot configs")
     csub = c.add_subparsers(dest="action", metavar="ACTION", required=True)
     cc = csub.add_parser("check", help="validate one robot config file")
-    cc.add_argument("file", type=Path)
+    cc.add_argument("file", type=Path, help="robot config YAML to check")
     _json_option(cc)
     cc.set_defaults(func=cmd_config_check)
 
@@ -220,13 +248,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="z-depth at the image centre, metres (needed by --method paper)")
     pl.add_argument("--optimal-ratio", type=float, default=0.10, help="optimal height ratio (default 0.10)")
     pl.add_argument("--mount", metavar="X,Y,YAW_DEG", help="camera pose on the base (metres, degrees)")
-    pl.add_argument("--method", choices=("exact", "paper"), default="exact")
+    pl.add_argument("--method", choices=("exact", "paper"), default="exact",
+                    help="exact SE(2) geometry or the paper's equations (default exact)")
     pl.add_argument("--no-centre", action="store_true", help="plan without the centring turn")
     _json_option(pl)
     pl.set_defaults(func=cmd_plan)
 
     m = sub.add_parser("models", help="list, verify or fetch the perception models")
-    m.add_argument("action", nargs="?", choices=("list", "fetch"), default="list")
+    m.add_argument("action", nargs="?", choices=("list", "fetch"), default="list",
+                   help="list (and verify) the cached models, or fetch the missing ones (default list)")
     m.add_argument("--model-dir", type=Path, default=None, help="model cache (default $GOPE_MODEL_DIR or "
                                                                "~/.cache/gope/models)")
     _json_option(m)
@@ -235,48 +265,48 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sim", help="the simulated street")
     ssub = s.add_subparsers(dest="action", metavar="ACTION", required=True)
     sr = ssub.add_parser("render", help="render one view: colour, depth, normals and a top-down map PNG")
-    sr.add_argument("--world", type=Path, default=DEFAULT_WORLD)
-    sr.add_argument("--config", type=Path, default=DEFAULT_ROBOT_CONFIG, help="robot config (camera, mount)")
+    _world_option(sr, DEFAULT_WORLD)
+    _robot_config_option(sr, DEFAULT_ROBOT_CONFIG)
     sr.add_argument("--pose", required=True, metavar="X,Y,YAW_DEG", help="base pose in the world")
-    sr.add_argument("--out", type=Path, default=Path("runs/render"))
-    sr.add_argument("--seed", type=int, default=0)
+    _out_option(sr, Path("runs/render"), "folder for the PNGs")
+    _seed_option(sr, "textures, exposure and sensor noise")
     _json_option(sr)
     sr.set_defaults(func=cmd_sim_render)
 
     d = sub.add_parser("dry-run", help="run the whole agent on mock hardware in the simulated street",
                        description="Runs LOST→SEARCH→CENTRALIZE→PLAN→EXECUTE→VERIFY on the mock base and camera, "
                                    "faster than real time, and writes a run folder with images, map and log.")
-    d.add_argument("--config", type=Path, default=DEFAULT_ROBOT_CONFIG)
-    d.add_argument("--world", type=Path, default=DEFAULT_WORLD)
+    _robot_config_option(d, DEFAULT_ROBOT_CONFIG)
+    _world_option(d, DEFAULT_WORLD)
     d.add_argument("--poi", default=None, help="target POI name (default: the nearest POI on the map)")
     d.add_argument("--start", default=None, metavar="X,Y,YAW_DEG", help="true start pose of the robot")
     d.add_argument("--depth", choices=("monocular", "stereo", "sim"), default=None,
                    help="override the config's depth source")
     d.add_argument("--method", choices=("exact", "paper"), default=None, help="override the planning method")
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of the run folder")
+    _seed_option(d, "every random draw of the episode (rendering, depth error, odometry)")
+    _out_option(d, Path("runs"), "parent folder of the run folder")
     _json_option(d, "one JSON object on stdout")
     d.set_defaults(func=cmd_dry_run)
 
     r = sub.add_parser("run", help="run the agent on the real robot",
                        description="Runs the agent on the drivers named in the config. The robot moves only "
                                    "after you confirm (or pass --yes).")
-    r.add_argument("--config", type=Path, required=True)
+    _robot_config_option(r)
     r.add_argument("--poi", required=True, help="target POI name from the config")
     r.add_argument("--yes", action="store_true", help="do not ask before moving")
     r.add_argument("--dry-plan", action="store_true", help="observe and print the command, never move")
-    r.add_argument("--out", type=Path, default=Path("runs"))
+    _out_option(r, Path("runs"), "parent folder of the run folder")
     _json_option(r, "one JSON object on stdout")
     r.set_defaults(func=cmd_run)
 
     h = sub.add_parser("hw", help="hardware bring-up")
     hsub = h.add_subparsers(dest="action", metavar="ACTION", required=True)
     hp = hsub.add_parser("probe", help="report attached serial ports, servos and OAK devices (never moves)")
-    hp.add_argument("--config", type=Path, required=True)
+    _robot_config_option(hp)
     _json_option(hp)
     hp.set_defaults(func=cmd_hw)
     hj = hsub.add_parser("jog", help="turn 10° and drive 0.1 m, after confirmation, and report odometry")
-    hj.add_argument("--config", type=Path, required=True)
+    _robot_config_option(hj)
     hj.add_argument("--yes", action="store_true", help="do not ask before moving")
     _json_option(hj)
     hj.set_defaults(func=cmd_hw)
@@ -284,16 +314,17 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="benchmarks")
     bsub = b.add_subparsers(dest="action", metavar="ACTION", required=True)
     bv = bsub.add_parser("viewpoint", help="reproduce the paper's evaluation on the simulated street")
-    bv.add_argument("--world", type=Path, default=DEFAULT_WORLD)
-    bv.add_argument("--config", type=Path, default=DEFAULT_ROBOT_CONFIG)
-    bv.add_argument("--method", choices=("exact", "paper", "both"), default="both")
+    _world_option(bv, DEFAULT_WORLD)
+    _robot_config_option(bv, DEFAULT_ROBOT_CONFIG)
+    bv.add_argument("--method", choices=("exact", "paper", "both"), default="both",
+                    help="planner to run; both = the paper's method beside ours (default both)")
     bv.add_argument("--depth", choices=("monocular", "stereo", "sim"), default=None,
                     help="one depth source (default: the paper-versus-ours set)")
     bv.add_argument("--ablation", action="store_true", help="also run Table 2's ablations")
     bv.add_argument("--limit", type=int, default=None, help="a seeded sample of N pairs")
-    bv.add_argument("--workers", type=int, default=2)
-    bv.add_argument("--seed", type=int, default=0)
-    bv.add_argument("--out", type=Path, default=Path("runs/bench"))
+    bv.add_argument("--workers", type=int, default=2, help="parallel worker processes (default 2)")
+    _seed_option(bv, "the sample and every episode (episode seed = seed + pair index)")
+    _out_option(bv, Path("runs/bench"), "folder for report.json, report.md, plot.png and the test-set cache")
     _json_option(bv, "one JSON object on stdout")
     bv.set_defaults(func=cmd_bench_viewpoint)
     return p

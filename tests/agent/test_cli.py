@@ -44,6 +44,25 @@ def test_every_command_has_help(path, capsys):
     assert "usage: gope" in capsys.readouterr().out
 
 
+def _parser_at(path: list[str]):
+    import argparse
+
+    parser = build_parser()
+    for name in path:
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        parser = sub.choices[name]
+    return parser
+
+
+@pytest.mark.parametrize("path", _all_command_paths(), ids=lambda p: " ".join(p) or "gope")
+def test_every_option_says_what_it_does(path):
+    import argparse
+
+    silent = [a.dest for a in _parser_at(path)._actions
+              if not isinstance(a, argparse._SubParsersAction) and not a.help]
+    assert silent == []
+
+
 def test_version():
     res = gope("--version")
     assert res.returncode == 0 and __version__ in res.stdout
