@@ -41,7 +41,7 @@ from typing import Any, Callable, Iterable, Iterator
 import numpy as np
 
 from agent import bench_report
-from agent.config import ConfigError, RobotConfig, load_robot_config
+from agent.config import ConfigError, RobotConfig, display_path, load_robot_config
 from agent.state_machine import AgentOptions
 from mocks.world import World, load_world
 
@@ -515,7 +515,8 @@ def _report(cfg: RobotConfig, world: World, candidates: Candidates, cache: ViewC
 
 
 def _command(*, world_path, config_path, method, depth, ablation, limit, workers, seed, out_dir) -> str:
-    parts = ["gope bench viewpoint", f"--world {world_path}", f"--config {config_path}", f"--method {method}"]
+    parts = ["gope bench viewpoint", f"--world {display_path(world_path)}", f"--config {display_path(config_path)}",
+             f"--method {method}"]
     parts += [f"--depth {depth}"] * (depth is not None) + ["--ablation"] * ablation
     parts += [f"--limit {limit}"] * (limit is not None)
     return " ".join(parts + [f"--workers {workers}", f"--seed {seed}", f"--out {out_dir}"])

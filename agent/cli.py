@@ -192,13 +192,17 @@ def _json_option(parser: argparse.ArgumentParser, help: str = "machine-readable 
 
 
 def _world_option(parser: argparse.ArgumentParser, default: Path) -> None:
+    from agent.config import display_path
+
     parser.add_argument("--world", type=Path, default=default, metavar="FILE",
-                        help=f"simulated street, a world YAML file (default: {_shown(default)})")
+                        help=f"simulated street, a world YAML file (default: {display_path(default)})")
 
 
 def _robot_config_option(parser: argparse.ArgumentParser, default: Path | None = None) -> None:
     """--config, required when there is no default (the real-hardware commands never guess a robot)."""
-    shown = f" (default: {_shown(default)})" if default is not None else ""
+    from agent.config import display_path
+
+    shown = f" (default: {display_path(default)})" if default is not None else ""
     parser.add_argument("--config", type=Path, default=default, required=default is None, metavar="FILE",
                         help=f"robot config YAML: camera, mount, base, limits, depth source{shown}")
 
@@ -209,14 +213,6 @@ def _seed_option(parser: argparse.ArgumentParser, what: str) -> None:
 
 def _out_option(parser: argparse.ArgumentParser, default: Path, what: str) -> None:
     parser.add_argument("--out", type=Path, default=default, metavar="DIR", help=f"{what} (default {default})")
-
-
-def _shown(path: Path) -> str:
-    """A default path as a user would type it: relative to the working directory when it lies below it."""
-    try:
-        return str(path.relative_to(Path.cwd()))
-    except ValueError:
-        return str(path)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,6 +19,16 @@ WORLD_DIR = REPO_ROOT / "configs" / "worlds"
 DEFAULT_ROBOT_CONFIG = ROBOT_CONFIG_DIR / "sim.yaml"
 DEFAULT_WORLD = WORLD_DIR / "kwanjeong_sim.yaml"
 
+
+
+def display_path(path: Path) -> str:
+    """A path as a user would type it: relative to the working directory when it lies below it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 CREATE2_MAX_RATE_HZ = 66.0  # the Open Interface streams sensor packets every 15 ms
 DepthSource = Literal["monocular", "stereo", "sim"]
 PlanMethod = Literal["exact", "paper"]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import statistics
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -14,7 +15,7 @@ import pytest
 from agent.bench import Candidates, ViewCache, boxes_overlap, run_viewpoint_bench, select_pairs, select_variants
 from agent.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, failure_reasons, reached,
                                 summarise, template_matched)
-from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
+from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, REPO_ROOT, load_robot_config
 from mocks.world import load_world
 
 
@@ -309,3 +310,15 @@ def test_results_do_not_depend_on_the_worker_count(tmp_path):
     keep = ("pair", "outcome", "states", "position_error_m", "heading_error_deg", "final_score")
     assert ([{k: r[k] for k in keep} for r in one["variants"]["exact/stereo"]["pairs"]]
             == [{k: r[k] for k in keep} for r in two["variants"]["exact/stereo"]["pairs"]])
+
+
+def test_the_reported_command_can_be_pasted_from_the_repository(monkeypatch, tmp_path):
+    from agent.bench import _command
+
+    args = dict(method="both", depth=None, ablation=True, limit=None, workers=2, seed=0, out_dir=Path("runs/b"))
+    monkeypatch.chdir(REPO_ROOT)
+    assert _command(world_path=DEFAULT_WORLD, config_path=DEFAULT_ROBOT_CONFIG, **args) == (
+        "gope bench viewpoint --world configs/worlds/kwanjeong_sim.yaml --config configs/robots/sim.yaml "
+        "--method both --ablation --workers 2 --seed 0 --out runs/b")
+    monkeypatch.chdir(tmp_path)  # elsewhere the paths stay absolute
+    assert f"--world {DEFAULT_WORLD} " in _command(world_path=DEFAULT_WORLD, config_path=DEFAULT_ROBOT_CONFIG, **args)
