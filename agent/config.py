@@ -167,6 +167,8 @@ class ExecutorConfig:
     stall_cycles: int = spec(25, ge=2, le=10000, doc="cycles of commanded motion without encoder progress")
     slip_tolerance: float = spec(0.5, gt=0, le=10, doc="relative wheel-speed divergence that counts as slip")
     slip_cycles: int = spec(10, ge=1, le=10000)
+    max_drive_m: float | None = spec(None, gt=0, le=1000,
+                                     doc="the longest drive one command may ask for; longer ones are refused")
 
     @property
     def heading_tolerance_rad(self) -> float:

@@ -5,8 +5,8 @@ command the next speed of a trapezoidal profile computed against the distance le
 closes on odometry and ends with a slow creep and a settle inside the tolerance. A primitive fails with
 `ExecutionFault` when it runs out of its time allowance ("timeout"), when a commanded wheel shows no encoder progress
 ("stall"), when a wheel's measured speed stays far from what was commanded ("slip"), when `cancel()` says so
-("cancelled") or when the base raises ("comm"). On every fault or exception, and at every normal end, the base is
-commanded to zero.
+("cancelled") or when the base raises ("comm"). A drive longer than the config's `executor.max_drive_m` is refused
+before anything moves ("limit"). On every fault or exception, and at every normal end, the base is commanded to zero.
 
 Within one `execute()` the headings are planned ahead: each turn aims at the heading the whole command intends and
 the drive holds it, so a residual left by one primitive is corrected by the next instead of adding up.
@@ -24,7 +24,7 @@ from agent.config import ExecutorConfig, RobotConfig
 from agent.kinematics import DiffDrive, Odometry, Pose
 from drivers.interfaces import DifferentialBase, WheelState
 
-FaultKind = Literal["timeout", "stall", "slip", "cancelled", "comm"]
+FaultKind = Literal["timeout", "stall", "slip", "cancelled", "comm", "limit"]
 PrimitiveKind = Literal["rotate", "drive"]
 
 DECEL_SHARE = 0.8        # the profile brakes at this share of the acceleration limit, leaving room to correct
@@ -310,6 +310,7 @@ class Executor:
     def _run(self, steps: list[tuple[PrimitiveKind, float]]) -> ExecutionReport:
         run = _Run(self.clock, self.period_s)
         try:
+            self._check_drive_limit(steps)
             self._read()
             run.wait_next_tick()  # the first cycle reads again; a base with a sensor stream needs a new frame
             heading = self.odometry.total_yaw_rad
@@ -331,6 +332,14 @@ class Executor:
                 exc.add_note(failure.strip("; "))
             raise
         return run.report(self.odometry.pose)
+
+    def _check_drive_limit(self, steps: list[tuple[PrimitiveKind, float]]) -> None:
+        """The whole command is checked before its first primitive: a refused drive must not follow a turn."""
+        limit = self.cfg.max_drive_m
+        longest = max((abs(amount) for kind, amount in steps if kind == "drive"), default=0.0)
+        if limit is not None and longest > limit:
+            raise _Abort("limit", f"a drive of {longest:.2f} m is longer than the config's executor.max_drive_m "
+                                  f"({limit:g} m); nothing was moved")
 
     def _rotation(self, goal_rad: float, target_heading_rad: float) -> _Motion:
         tolerance = self.cfg.heading_tolerance_rad

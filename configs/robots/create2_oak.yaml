@@ -24,6 +24,7 @@ base:
   mirrored: none
 executor:
   rate_hz: 50
+  max_drive_m: 15      # longest drive one command may ask for: a lab-sized limit, raise it for a long street
 planner:
   method: exact
   optimal_ratio: 0.10

@@ -36,6 +36,7 @@ executor:
   rate_hz: 50
   position_tolerance_m: 0.02
   heading_tolerance_deg: 1.0
+  # no max_drive_m: the benchmark measures the planners' commands as planned, the paper method's blow-ups included
 planner:
   method: exact
   optimal_ratio: 0.10

@@ -34,6 +34,7 @@ base:
   max_angular_accel_rad_s2: 3.0
 executor:
   rate_hz: 50
+  max_drive_m: 10      # longest drive one command may ask for: a lab-sized limit, raise it for a long street
 planner:
   method: exact
   optimal_ratio: 0.10

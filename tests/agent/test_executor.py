@@ -261,3 +261,17 @@ def test_bad_command_is_refused_before_moving() -> None:
     with pytest.raises(ValueError, match="angle_rad"):
         executor.rotate(math.inf)
     assert base.commands == []
+
+
+def test_a_drive_longer_than_the_config_allows_is_refused_before_anything_moves() -> None:
+    capped = replace(IDEAL, executor=replace(IDEAL.executor, max_drive_m=2.5))
+    _, base, executor = rig(capped)
+    with pytest.raises(ExecutionFault, match=r"3\.00 m is longer than the config's executor.max_drive_m \(2\.5 m\)") \
+            as info:
+        executor.execute(COMMAND)  # its turns come first, but the whole command is refused
+    assert info.value.kind == "limit" and not info.value.report.primitives
+    assert base.true_pose() == (0.0, 0.0, 0.0)
+    assert all(cmd[1:] == (0.0, 0.0) for cmd in base.commands)
+    with pytest.raises(ExecutionFault, match="max_drive_m"):
+        executor.drive(-2.6)  # backwards counts too
+    assert executor.drive(2.5).residual <= POS_TOL  # up to the limit is allowed

@@ -117,10 +117,15 @@ def sloppy_sim(sim) -> SimSetup:
     """Wheels 8 % off their nominal radius (a badly calibrated robot): odometry says the path was driven, the
     camera says the view is wrong."""
     cfg = sim.cfg
-    sloppy = dataclasses.replace(cfg, base=dataclasses.replace(
+    return _with_config(sim, base=dataclasses.replace(
         cfg.base, sim=dataclasses.replace(cfg.base.sim, wheel_radius_error=0.08)))
-    object.__setattr__(sloppy, "source", cfg.source)
-    return dataclasses.replace(sim, cfg=sloppy)
+
+
+def _with_config(sim: SimSetup, **sections) -> SimSetup:
+    """The same street and robot with some config sections replaced (the config keeps naming its file)."""
+    cfg = dataclasses.replace(sim.cfg, **sections)
+    object.__setattr__(cfg, "source", sim.cfg.source)
+    return dataclasses.replace(sim, cfg=cfg)
 
 
 def test_verify_replans_when_the_drive_goes_wrong(sloppy_sim):
@@ -130,6 +135,16 @@ def test_verify_replans_when_the_drive_goes_wrong(sloppy_sim):
     assert "verify" in result["states"][:result["states"].index("plan", 4)]
     assert result["outcome"] == "done", result["reason"]
     assert len(result["commands"]) >= 2
+    hw.assert_stopped()
+
+
+def test_a_plan_longer_than_the_drive_limit_ends_the_run_without_moving_off(sim):
+    capped = _with_config(sim, executor=dataclasses.replace(sim.cfg.executor, max_drive_m=0.5))
+    hw = Hardware()
+    result = _run(capped, FACING_CU, hw)
+    assert result["outcome"] == "failed" and result["states"][-2:] == ["execute", "failed"], result["states"]
+    assert "execution fault (limit)" in result["reason"] and "executor.max_drive_m (0.5 m)" in result["reason"]
+    assert result["commands"][0]["distance_m"] > 0.5
     hw.assert_stopped()
 
 
