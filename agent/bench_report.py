@@ -100,10 +100,20 @@ def summarise(results: Sequence[Result], pois: Sequence[str]) -> dict[str, Any]:
         median_heading_error_deg=median(r.get("heading_error_deg") for r in results),
         median_relocalisation_error_m=median(r.get("relocalisation_error_m") for r in results),
         outcomes=dict(Counter(r["outcome"] for r in results)),
+        collisions=collisions(results),
         failure_reasons=failure_reasons(results),
         per_poi=per_poi,
     )
     return summary
+
+
+def collisions(results: Sequence[Result]) -> dict[str, int] | None:
+    """Pairs whose true path ran into a facade or an occluder (the mock base drives on through it), and how many
+    of those still count as reaching the viewpoint by the paper's criterion; None for results without the check."""
+    if not any("collision" in r for r in results):
+        return None
+    hit = [r for r in results if r.get("collision")]
+    return {"pairs": len(hit), "reached_paper": sum(reached(r, PAPER_CRITERION) for r in hit)}
 
 
 def failure_reasons(results: Sequence[Result], top: int = 8) -> list[dict[str, Any]]:
@@ -250,12 +260,18 @@ def markdown(report: dict[str, Any]) -> str:
                                str(s["pair_count"])]))
         lines.append("")
     lines += ["## Errors and outcomes", "",
+              "Drove into an obstacle: the true path touched a facade or an occluder standing on the ground (the "
+              "robot as a disc of half its wheel separation). The mock base has no collisions, so such a pair "
+              "still ends where the drive took it; on a robot it would have hit something.", "",
               _row(["variant", "median position error (m)", "median heading error (°)",
-                    "median relocalisation error (m)", "outcomes"]), _row(["---"] * 5)]
+                    "median relocalisation error (m)", "outcomes", "drove into an obstacle (of them reached)"]),
+              _row(["---"] * 6)]
     for key, s in variants.items():
         outcomes = ", ".join(f"{k} {n}" for k, n in sorted(s["outcomes"].items()))
+        hits = s.get("collisions")
         lines.append(_row([key, _num(s["median_position_error_m"]), _num(s["median_heading_error_deg"], 1),
-                           _num(s["median_relocalisation_error_m"]), outcomes]))
+                           _num(s["median_relocalisation_error_m"]), outcomes,
+                           f"{hits['pairs']} ({hits['reached_paper']})" if hits else "not checked"]))
     estimate = (f" At this run's CPU time per pair ({sp['cpu_s_per_pair']:.1f} s for all variants), the full test "
                 f"set of {report['test_set_pairs']} pairs would take about {sp['estimated_full_run_s'] / 60:.0f} min "
                 f"with {report['workers']} worker(s) on free cores." if sp.get("estimated_full_run_s") else "")

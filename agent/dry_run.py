@@ -130,6 +130,7 @@ def _score(sim: SimSetup, ctx: AgentContext, base: MockBase, start, seed: int, w
         "executions": [r.as_dict() for r in ctx.executions], "wall_time_s": round(wall_s, 3),
         "perception_ms": [sum(e["timings_ms"].values()) for e in ctx.log.events
                           if e["event"] == "observation" and e.get("timings_ms")],
+        "collision": _collision(sim, base),
     }
     if ctx.target in sim.pois:
         ox, oy, oyaw = sim.optimal_camera_pose(ctx.target)
@@ -144,6 +145,19 @@ def _score(sim: SimSetup, ctx: AgentContext, base: MockBase, start, seed: int, w
         result["relocalised_pose"] = _pose_dict(ctx.relocalised_pose)
         result["relocalisation_error_m"] = math.hypot(ctx.relocalised_pose[0] - bx, ctx.relocalised_pose[1] - by)
     return result
+
+
+def _collision(sim: SimSetup, base: MockBase) -> dict[str, Any] | None:
+    """Where the true path first ran into a facade or an occluder, or None. The mock base has no collisions, so
+    this only reports: an episode that drove through a wall still ends where odometry took it. The footprint is
+    the wheel axle (half the wheel separation either side of the centre), a lower bound on the robot's size."""
+    path = np.array([(x, y) for _, x, y, _ in base.trajectory])
+    contact = sim.world.first_contact(path, sim.cfg.base.wheel_separation_m / 2.0)
+    if contact is None:
+        return None
+    index, obstacle = contact
+    t, x, y, _ = base.trajectory[index]
+    return {"obstacle": obstacle, "t_s": round(t, 3), "x": float(x), "y": float(y)}
 
 
 def _pose_dict(pose) -> dict[str, float]:
@@ -167,6 +181,9 @@ def _write_artifacts(sim: SimSetup, run_dir: Path, result: dict[str, Any], snaps
         view.draw_path(img, points, (255, 120, 0))
     view.draw_path(img, [camera_world_pose(x, y, yaw, cfg.camera.mount)[:2] for _, x, y, yaw in base.trajectory],
                    (0, 0, 230))
+    if result["collision"]:
+        hit = result["collision"]
+        view.draw_cross(img, hit["x"], hit["y"], (0, 0, 255), f"drove into {hit['obstacle']}")
     start = result["start_pose"]
     view.draw_pose(img, start["x"], start["y"], math.radians(start["yaw_deg"]), (90, 90, 90), "start")
     fin = result["final_pose"]
@@ -225,6 +242,10 @@ def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tupl
         echo(f"outcome: {result['outcome']}" + (f" ({result['reason']})" if result["reason"] else ""))
         if err is not None:
             echo(f"final camera {err:.2f} m and {result['heading_error_deg']:.1f}° from the optimal viewpoint")
+        if result["collision"]:
+            hit = result["collision"]
+            echo(f"warning: the true path ran into {hit['obstacle']} at x {hit['x']:.2f} m, y {hit['y']:.2f} m "
+                 f"(t = {hit['t_s']:.1f} s); the simulated base drives on through obstacles, a robot would not")
         if result["relocalised_pose"]:
             r = result["relocalised_pose"]
             echo(f"relocalised at x {r['x']:.2f} m, y {r['y']:.2f} m, yaw {r['yaw_deg']:.1f}° "

@@ -118,6 +118,17 @@ class MapView:
             cv2.putText(img, label, (u + 6, v - 6), FONT, 0.4, color, 1, cv2.LINE_AA)
         return img
 
+    def draw_cross(self, img: np.ndarray, x_m: float, y_m: float, color: Colour,
+                   label: str | None = None) -> np.ndarray:
+        """An X marking a place (a collision), optionally labelled."""
+        u, v = self.to_px(x_m, y_m)
+        r = max(4, self._scale(0.3))
+        cv2.line(img, (u - r, v - r), (u + r, v + r), color, 2, cv2.LINE_AA)
+        cv2.line(img, (u - r, v + r), (u + r, v - r), color, 2, cv2.LINE_AA)
+        if label:
+            cv2.putText(img, label, (u + r + 3, v + 4), FONT, 0.4, color, 1, cv2.LINE_AA)
+        return img
+
     def draw_path(self, img: np.ndarray, points: Iterable[Sequence[float]], color: Colour,
                   thickness: int = 2) -> np.ndarray:
         """A polyline through (x_m, y_m) points."""

@@ -314,6 +314,31 @@ class World:
             return False
         return not any(o.stands_on_ground and o.contains(x, y) for o in self.occluders)
 
+    def first_contact(self, path_xy: np.ndarray, radius_m: float) -> tuple[int, str] | None:
+        """(index, obstacle name) of the first point of a top-view path where a disc of `radius_m` (the robot's
+        footprint) touches a facade or an occluder standing on the ground; None when the path stays clear.
+        Obstacles the path's first point already touches are ignored: a start node may lie close to a pole."""
+        given = np.asarray(path_xy, dtype=float).reshape(-1, 2)
+        if len(given) == 0:
+            return None
+        path, source = _densify(given, max(radius_m, 0.01) / 2.0)  # no step may jump over a thin wall
+        names, clearances = [], []
+        for f in self.facades:
+            names.append(f.name)
+            clearances.append(_segment_distances(path, np.array(f.start), np.array(f.end)))
+        for o in self.occluders:
+            if o.stands_on_ground:
+                names.append(o.name)
+                clearances.append(_occluder_distances(o, path))
+        touching = np.array(clearances) <= radius_m  # obstacles x points
+        clear_at_start = ~touching[:, 0]
+        touching, names = touching[clear_at_start], [n for n, keep in zip(names, clear_at_start) if keep]
+        hits = np.flatnonzero(touching.any(axis=0))
+        if len(hits) == 0:
+            return None
+        first = int(hits[0])
+        return int(source[first]), names[int(np.argmax(touching[:, first]))]
+
     def bounds(self) -> tuple[float, float, float, float]:
         """(x_min, y_min, x_max, y_max) of everything in the world, top view."""
         pts = [np.array(self.walkable_area)]
@@ -389,6 +414,38 @@ def _check_no_overlap(signs: tuple[SignSpec, ...]) -> None:
 def _polygon_area(p: np.ndarray) -> float:
     x, y = p[:, 0], p[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def _densify(path: np.ndarray, step_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The path with points added so that none is more than `step_m` from the next, and for each point the index
+    of the given point it lies after."""
+    steps = np.diff(path, axis=0)
+    counts = np.maximum(1, np.ceil(np.linalg.norm(steps, axis=1) / step_m)).astype(int)
+    segment = np.repeat(np.arange(len(steps)), counts)
+    first_of_segment = np.repeat(np.cumsum(counts) - counts, counts)
+    share = (np.arange(len(segment)) - first_of_segment + 1) / counts[segment]
+    points = path[segment] + share[:, None] * steps[segment]
+    return np.concatenate([path[:1], points]), np.concatenate([[0], segment + 1])
+
+
+def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of each point (N x 2) to the segment a-b."""
+    ab = b - a
+    t = np.clip((points - a) @ ab / float(ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
+
+
+def _occluder_distances(o: Occluder, points: np.ndarray) -> np.ndarray:
+    """Distance of each point (N x 2) to the occluder's footprint, 0 inside it."""
+    rel = points - np.array(o.center)
+    if o.shape == "cylinder":
+        assert o.radius_m is not None
+        return np.maximum(np.linalg.norm(rel, axis=1) - o.radius_m, 0.0)
+    assert o.length_m is not None and o.width_m is not None
+    c, s = math.cos(math.radians(o.yaw_deg)), math.sin(math.radians(o.yaw_deg))
+    local = rel @ np.array([[c, -s], [s, c]])  # into the box frame
+    outside = np.maximum(np.abs(local) - [o.length_m / 2.0, o.width_m / 2.0], 0.0)
+    return np.linalg.norm(outside, axis=1)
 
 
 def _inside_polygon(p: np.ndarray, x: float, y: float) -> bool:

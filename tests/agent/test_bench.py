@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from agent.bench import Candidates, ViewCache, boxes_overlap, run_viewpoint_bench, select_pairs, select_variants
-from agent.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, failure_reasons, reached,
+from agent.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, collisions, failure_reasons, reached,
                                 summarise, template_matched)
 from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, REPO_ROOT, load_robot_config
 from mocks.world import load_world
@@ -85,6 +85,14 @@ def test_failure_reasons_group_by_outcome_and_masked_reason():
     assert failure_reasons(results) == [{"reason": "failed: lost after # re-plan(s)", "pairs": 2},
                                         {"reason": "failed: POI not found after a full turn", "pairs": 2},
                                         {"reason": "done", "pairs": 1}]
+
+
+def test_collisions_count_pairs_that_touched_an_obstacle_and_how_many_still_reached():
+    wall = {"obstacle": "cu_front", "t_s": 3.0, "x": 1.0, "y": 2.0}
+    results = [{**_result("A", 1.0, 1.0), "collision": wall}, {**_result("A", 9.0, 1.0), "collision": wall},
+               {**_result("A", 1.0, 1.0), "collision": None}]
+    assert collisions(results) == {"pairs": 2, "reached_paper": 1}
+    assert collisions([_result("A", 1.0, 1.0)]) is None  # results from before the check: unknown, not zero
 
 
 def test_breakdown_bands_by_start_distance_and_visible_share():
@@ -232,6 +240,8 @@ def test_small_run_report_matches_metrics_recomputed_from_its_pairs(small_run):
         assert v["speed"]["perception_step_ms_median"] == pytest.approx(statistics.median(steps))
         assert v["speed"]["loop_rate_hz_median"] == pytest.approx(
             statistics.median(e["loop_rate_hz"] for r in pairs for e in r["executions"]))
+        hit = [r for r in pairs if r["collision"]]
+        assert v["collisions"] == {"pairs": len(hit), "reached_paper": sum(_within(r, 5.0, 60.0) for r in hit)}
         bands = v["by_start"]["distance_m"]
         assert sum(b["pair_count"] for b in bands) == len(pairs)
         assert bands == by_start(pairs, report["optimal_viewpoints"])["distance_m"]

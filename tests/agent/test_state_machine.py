@@ -58,6 +58,7 @@ def test_reaches_the_viewpoint_through_every_state(sim, tmp_path):
     hw = Hardware()
     result = _run(sim, FACING_CU, hw, tmp_path)
     assert result["outcome"] == "done", result["reason"]
+    assert result["collision"] is None
     assert result["states"] == ["lost", "search", "centralize", "plan", "execute", "verify", "done"]
     assert result["position_error_m"] < 0.5 and result["heading_error_deg"] < 5
     assert result["poi_matched"] and result["relocalisation_error_m"] < 0.3
@@ -220,6 +221,25 @@ def _lookalike_world(tmp_path: Path, gs25_is_poi: bool):
     path = tmp_path / f"lookalike-{gs25_is_poi}.yaml"
     path.write_text(yaml.safe_dump(spec))
     return SimSetup.build(load_robot_config(DEFAULT_ROBOT_CONFIG), load_world(path))
+
+
+def test_a_drive_through_an_obstacle_is_reported_where_it_happened(tmp_path):
+    """The mock base has no collisions; the result still says that the true path ran into something, and the map
+    marks it. A low kerb block (below the camera's view of the sign) sits on the straight line to CU's viewpoint."""
+    spec = yaml.safe_load(TINY_WORLD.read_text())
+    spec["occluders"] = [{"name": "kerb block", "shape": "box", "center": [4.8, 2.6], "length_m": 0.8,
+                          "width_m": 0.8, "z_max_m": 0.3, "texture": "concrete"}]
+    path = tmp_path / "kerb.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    kerb_sim = SimSetup.build(load_robot_config(DEFAULT_ROBOT_CONFIG), load_world(path))
+    hw = Hardware()
+    result = _run(kerb_sim, FACING_CU, hw, tmp_path / "run")
+    hit = result["collision"]
+    assert hit is not None and hit["obstacle"] == "kerb block", result["commands"]
+    corner_reach = 0.4 * math.sqrt(2) + kerb_sim.cfg.base.wheel_separation_m / 2  # farthest a touching centre lies
+    assert math.hypot(hit["x"] - 4.8, hit["y"] - 2.6) <= corner_reach + 0.02
+    assert json.loads((tmp_path / "run" / "result.json").read_text())["collision"] == hit
+    assert (tmp_path / "run" / "map.png").exists()
 
 
 @pytest.mark.parametrize("gs25_is_poi", [False, True])

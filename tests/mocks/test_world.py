@@ -116,6 +116,24 @@ def test_walkable_excludes_ground_occluders_but_not_raised_canopies(world):
     assert canopy.contains(*under) and world.walkable(*under)
 
 
+def test_first_contact_finds_where_a_path_reaches_a_wall_or_a_ground_occluder(world):
+    # The store side's fronts lie at y ~ 9-12 m, the opposite row at y = -3 m (configs/worlds/kwanjeong_sim.yaml).
+    assert world.first_contact(np.array([[5.0, 0.0], [5.0, 4.0]]), 0.2) is None
+    index, wall = world.first_contact(np.array([[5.0, 0.0], [5.0, 5.0], [5.0, 20.0], [5.0, 25.0]]), 0.2)
+    assert (index, wall) == (2, "frangcors_front")  # the long step is searched finely, not jumped over
+    assert world.first_contact(np.array([[5.0, 0.0], [5.0, -2.81]]), 0.2) == (1, "library_row")  # the disc touches
+    assert world.first_contact(np.array([[5.0, 0.0], [5.0, -2.79]]), 0.2) is None
+    van = next(o for o in world.occluders if o.texture == "van")  # a box 4.4 x 1.8 m
+    beside = (van.center[0] + 2.2 + 0.3, van.center[1])
+    assert world.first_contact(np.array([beside, (beside[0] - 0.15, beside[1])]), 0.2)[1] == van.name
+    assert world.first_contact(np.array([beside, (beside[0] - 0.05, beside[1])]), 0.2) is None
+    canopy = next(o for o in world.occluders if o.texture == "foliage" and o.center[1] < 8.6)
+    under = (canopy.center[0] - canopy.radius_m + 0.05, canopy.center[1] - 0.6)
+    assert world.first_contact(np.array([under, (under[0], under[1] + 0.05)]), 0.01) is None  # raised: no contact
+    inside_van = np.array([van.center, (van.center[0], 4.0)])  # a start already touching the van: ignored
+    assert world.first_contact(inside_van, 0.2) is None
+
+
 def test_unknown_sign_name_suggests_the_closest(world):
     with pytest.raises(KeyError, match="did you mean 'Lotteria'"):
         world.sign("Loteria")
