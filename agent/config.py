@@ -148,6 +148,11 @@ class BaseConfig:
     watchdog_ms: int = spec(100, ge=0, le=2540, doc="servo bus watchdog: 20 ms units, at most 127")
     sim: SimBaseConfig = field(default_factory=SimBaseConfig)
 
+    @property
+    def footprint_radius_m(self) -> float:
+        """Half the wheel separation: the least room the robot takes either side of its centre line."""
+        return self.wheel_separation_m / 2.0
+
     def __post_init__(self) -> None:
         if self.driver in ("dynamixel", "create2") and not self.port:
             raise ValueError(f"base.port is required for the {self.driver} driver (e.g. /dev/ttyUSB0)")

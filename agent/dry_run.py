@@ -149,10 +149,10 @@ def _score(sim: SimSetup, ctx: AgentContext, base: MockBase, start, seed: int, w
 
 def _collision(sim: SimSetup, base: MockBase) -> dict[str, Any] | None:
     """Where the true path first ran into a facade or an occluder, or None. The mock base has no collisions, so
-    this only reports: an episode that drove through a wall still ends where odometry took it. The footprint is
-    the wheel axle (half the wheel separation either side of the centre), a lower bound on the robot's size."""
+    this only reports: an episode that drove through a wall still ends where odometry took it. The footprint
+    (`BaseConfig.footprint_radius_m`, the wheel axle) is a lower bound on the robot's size."""
     path = np.array([(x, y) for _, x, y, _ in base.trajectory])
-    contact = sim.world.first_contact(path, sim.cfg.base.wheel_separation_m / 2.0)
+    contact = sim.world.first_contact(path, sim.cfg.base.footprint_radius_m)
     if contact is None:
         return None
     index, obstacle = contact

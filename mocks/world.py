@@ -176,6 +176,18 @@ class Occluder:
         local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [self.length_m / 2.0, self.width_m / 2.0]
         return np.array(self.center) + local @ np.array([[c, s], [-s, c]])
 
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """Distance of each top-view point (N x 2) to the footprint, 0 inside it."""
+        rel = np.asarray(points, dtype=float) - np.array(self.center)
+        if self.shape == "cylinder":
+            assert self.radius_m is not None
+            return np.maximum(np.linalg.norm(rel, axis=1) - self.radius_m, 0.0)
+        assert self.length_m is not None and self.width_m is not None
+        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
+        local = rel @ np.array([[c, -s], [s, c]])  # into the box frame: the inverse of box_corners' rotation
+        outside = np.maximum(np.abs(local) - [self.length_m / 2.0, self.width_m / 2.0], 0.0)
+        return np.linalg.norm(outside, axis=1)
+
     def contains(self, x: float, y: float) -> bool:
         """Is (x, y) inside the footprint?"""
         if self.shape == "cylinder":
@@ -329,7 +341,7 @@ class World:
         for o in self.occluders:
             if o.stands_on_ground:
                 names.append(o.name)
-                clearances.append(_occluder_distances(o, path))
+                clearances.append(o.distances(path))
         touching = np.array(clearances) <= radius_m  # obstacles x points
         clear_at_start = ~touching[:, 0]
         touching, names = touching[clear_at_start], [n for n, keep in zip(names, clear_at_start) if keep]
@@ -433,19 +445,6 @@ def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
     ab = b - a
     t = np.clip((points - a) @ ab / float(ab @ ab), 0.0, 1.0)
     return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
-
-
-def _occluder_distances(o: Occluder, points: np.ndarray) -> np.ndarray:
-    """Distance of each point (N x 2) to the occluder's footprint, 0 inside it."""
-    rel = points - np.array(o.center)
-    if o.shape == "cylinder":
-        assert o.radius_m is not None
-        return np.maximum(np.linalg.norm(rel, axis=1) - o.radius_m, 0.0)
-    assert o.length_m is not None and o.width_m is not None
-    c, s = math.cos(math.radians(o.yaw_deg)), math.sin(math.radians(o.yaw_deg))
-    local = rel @ np.array([[c, -s], [s, c]])  # into the box frame
-    outside = np.maximum(np.abs(local) - [o.length_m / 2.0, o.width_m / 2.0], 0.0)
-    return np.linalg.norm(outside, axis=1)
 
 
 def _inside_polygon(p: np.ndarray, x: float, y: float) -> bool:
