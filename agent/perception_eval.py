@@ -180,7 +180,9 @@ def _answer(sighting, signs, poi: str) -> dict[str, Any]:
     o = sighting.observation
     if o is not None:
         out["observation"] = {"bearing_rad": o.bearing, "z_depth_m": o.z_depth, "normal": list(o.normal),
-                              "height_ratio": o.height_ratio}
+                              "height_ratio": o.height_ratio, "confidence": float(sighting.confidence),
+                              "measure": {k: v for k, v in sighting.details.items()
+                                          if isinstance(v, (int, float, str))}}
     return out
 
 

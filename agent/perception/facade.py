@@ -41,6 +41,7 @@ class NormalEstimate:
     points: int = 0
     inlier_share: float = 0.0
     residual_m: float = 0.0
+    distance_m: float | None = None  # the fitted line's distance from the camera (a fit only)
 
 
 class FacadeError(ValueError):
@@ -103,7 +104,8 @@ def fit_facade_normal(points: np.ndarray, poi_xy: tuple[float, float]) -> Normal
     angle_sigma = residual / (spread * math.sqrt(len(inl) / 12.0))
     share = len(inl) / n_points
     confidence = share / (1.0 + (angle_sigma / ANGLE_SCALE_RAD) ** 2)
-    return NormalEstimate((float(normal[0]), float(normal[1])), float(confidence), "fit", n_points, share, residual)
+    return NormalEstimate((float(normal[0]), float(normal[1])), float(confidence), "fit", n_points, share, residual,
+                          float(-(normal @ centre)))
 
 
 def normal_from_estimate(normals: np.ndarray, quad: np.ndarray, poi_xy: tuple[float, float]) -> NormalEstimate:

@@ -4,7 +4,8 @@ Everything stays in the camera's top-view frame (x along the optical axis, y lef
 the planner, not here.
 - bearing from the sign centre's column (where the diagonals of the sign's trapezoid cross, not the middle of the
   box): atan2(-(u - cx) / fx, 1), so right of centre is negative;
-- POI z-depth: median of the valid depths inside the box (inf, nan, <= 0 are no return), refused when too few;
+- POI z-depth: median of the valid depths inside the box (inf, nan, <= 0 are no return); when too few (stereo finds
+  nothing to match on a plain board), where the sign centre's ray meets the facade line fitted beside the sign;
 - centre z-depth: median over a small window at the image centre, None when it has no valid depth;
 - facade normal: fitted to the depth around the sign, or averaged from a normal estimator's output;
 - height ratio: the sign's height over the image height, from its vertical edges (height, not width, since width
@@ -23,7 +24,8 @@ import cv2
 import numpy as np
 
 from agent.geometry import PoiObservation
-from agent.perception.facade import FacadeError, facade_points, fit_facade_normal, normal_from_estimate
+from agent.perception.facade import (FacadeError, NormalEstimate, facade_points, fit_facade_normal,
+                                     normal_from_estimate)
 from drivers.interfaces import Intrinsics
 
 MIN_VALID_DEPTH_PX = 5
@@ -71,6 +73,18 @@ def poi_depth(depth_m: np.ndarray, quad: np.ndarray) -> tuple[float, float, floa
     median = float(np.median(valid))
     spread = 1.4826 * float(np.median(np.abs(valid - median))) / median
     return median, len(valid) / len(inside), spread
+
+
+def depth_from_facade(depth_m: np.ndarray, intrinsics: Intrinsics, quad: np.ndarray,
+                      u: float) -> tuple[NormalEstimate, float]:
+    """The facade line fitted to the depth beside the sign, and the z-depth where the ray through column `u` meets
+    it (a sign sits flat on its facade). Raises FacadeError when there is no line or the ray runs along it."""
+    points = facade_points(depth_m, intrinsics, quad)
+    facade = fit_facade_normal(points, tuple(points.mean(axis=0)) if len(points) else (1.0, 0.0))
+    facing = float(np.dot(facade.normal, (1.0, -(u - intrinsics.cx) / intrinsics.fx)))
+    if facing > -1e-3:
+        raise FacadeError("the sign's ray runs along the facade fitted beside it")
+    return facade, -facade.distance_m / facing
 
 
 def center_depth(depth_m: np.ndarray) -> float | None:
@@ -209,12 +223,21 @@ def measure_poi(image: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics, 
                 normals: np.ndarray | None = None, sign_to_text: float | None = None) -> Measurement:
     """The PoiObservation of the sign in `quad`, with a confidence in [0, 1]. Raises MeasureError (a reason for a
     person) when it cannot be measured."""
-    z, valid_share, spread = poi_depth(depth_m, quad)
     edges = text_edge_heights(image, quad)
     edge_source = "ink" if edges is not None else "box"
     if edges is None:
         edges = (float(np.linalg.norm(quad[3] - quad[0])), float(np.linalg.norm(quad[2] - quad[1])))
     u = perspective_centre_column(quad, *edges)
+    try:
+        z, valid_share, spread = poi_depth(depth_m, quad)
+        depth_source, depth_confidence = "sign", min(1.0, valid_share / FULL_DEPTH_SHARE)
+    except MeasureError as no_depth:
+        try:
+            beside, z = depth_from_facade(depth_m, intrinsics, quad, u)
+        except FacadeError as exc:
+            raise MeasureError(f"{no_depth}, and none beside it: {exc}") from None
+        valid_share, spread = 0.0, beside.residual_m / z
+        depth_source, depth_confidence = "facade", beside.confidence
     bearing = bearing_rad(u, intrinsics)
     poi_xy = (z, -(u - intrinsics.cx) / intrinsics.fx * z)
     try:
@@ -230,9 +253,8 @@ def measure_poi(image: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics, 
                                      height_ratio=sign_height / image.shape[0], center_z_depth=center_depth(depth_m))
     except ValueError as exc:
         raise MeasureError(f"inconsistent measurement: {exc}") from None
-    depth_confidence = min(1.0, valid_share / FULL_DEPTH_SHARE)
-    details = {"depth_valid_share": valid_share, "depth_spread": spread, "normal_method": facade.method,
-               "normal_confidence": facade.confidence, "normal_points": facade.points,
+    details = {"depth_source": depth_source, "depth_valid_share": valid_share, "depth_spread": spread,
+               "normal_method": facade.method, "normal_confidence": facade.confidence, "normal_points": facade.points,
                "normal_inlier_share": facade.inlier_share, "text_edges_px": edges, "text_height_source": edge_source,
                "sign_to_text": sign_to_text, "centre_column_px": u}
     return Measurement(observation, float(np.clip(depth_confidence * facade.confidence, 0.0, 1.0)), details)

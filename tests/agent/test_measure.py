@@ -160,6 +160,23 @@ def test_measurement_of_a_sign_on_a_facade():
     assert m.details["normal_method"] == "fit" and m.details["text_height_source"] == "ink"
 
 
+def test_a_sign_without_depth_takes_it_from_the_facade_beside_it():
+    # a plain board gives stereo nothing to match; the wall around it does, and the sign sits on that wall
+    frame, depth, sign, n_true = _scene()
+    box = _extended(sign.text_quad, 0.05, 6.0)
+    x0, y0 = np.floor(box.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(box.max(axis=0)).astype(int)
+    holed = depth.copy()
+    holed[y0 - 5:y1 + 6, x0 - 5:x1 + 6] = np.inf
+    m = measure_poi(frame, holed, INTR, box, sign_to_text=2.0)
+    u = m.details["centre_column_px"]
+    assert m.details["depth_source"] == "facade" and m.details["depth_valid_share"] == 0.0
+    assert m.observation.z_depth == pytest.approx(float(depth[240, int(round(u))]), rel=0.01)
+    assert math.degrees(math.acos(abs(np.dot(m.observation.normal, n_true)))) < 0.5
+    assert 0.0 < m.confidence <= 1.0
+    assert measure_poi(frame, depth, INTR, box).details["depth_source"] == "sign"
+
+
 def test_measurement_with_an_estimators_normals():
     frame, depth, sign, _ = _scene()
     normals = np.zeros((480, 640, 3), np.float32)
@@ -172,7 +189,7 @@ def test_measurement_with_an_estimators_normals():
 def test_measurement_refuses_a_sign_without_depth_or_facade():
     frame, depth, sign, _ = _scene()
     box = _extended(sign.text_quad, 0.05, 6.0)
-    with pytest.raises(MeasureError, match="no depth on the sign"):
+    with pytest.raises(MeasureError, match="no depth on the sign: 0 of .* and none beside it: only 0 facade depth"):
         measure_poi(frame, np.full_like(depth, np.nan), INTR, box)
     scattered = np.random.default_rng(4).uniform(2, 30, depth.shape).astype(np.float32)
     with pytest.raises(MeasureError, match="no facade normal"):
