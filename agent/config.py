@@ -196,6 +196,9 @@ class AgentConfig:
     approach_step_m: float = spec(4.0, gt=0, le=50, doc="how far to drive towards it")
     approach_standoff_m: float = spec(6.0, ge=0, le=50, doc="never closer than this to the candidate")
     max_approaches: int = spec(2, ge=0, le=10)
+    # A full turn without a match: turn once more, detecting at every scale over the whole frame (several times
+    # slower per view; reads far signs the fast pass gives no response to), before any closer look.
+    thorough_search: bool = True
 
 
 @dataclass(frozen=True)

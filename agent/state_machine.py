@@ -86,6 +86,7 @@ class AgentContext:
     search_steps: int = 0
     searches: int = 0
     approaches: int = 0
+    thorough: bool = False  # every observation detects at every scale over the whole frame
     lost_after_centring: int = 0
     last_frame: Frame | None = None
     replans: int = 0
@@ -172,7 +173,7 @@ class Agent:
     def _observe(self, label: str | None = None) -> Sighting:
         ctx = self.ctx
         frame = ctx.last_frame = ctx.camera.read()
-        sighting = ctx.perception.observe(frame, ctx.poi)
+        sighting = ctx.perception.observe(frame, ctx.poi, thorough=ctx.thorough)
         ctx.sighting = sighting
         ctx.log.event("observation", found=sighting.found, reason=sighting.reason,
                       score=sighting.match.score if sighting.match else None,
@@ -240,6 +241,12 @@ class Agent:
             if i < max_steps - 1:
                 ctx.search_steps += 1
                 self._rotate(step, f"searching, {sighting.reason}")
+        if ctx.options.refine and ctx.cfg.agent.thorough_search and not ctx.thorough:
+            ctx.thorough = True
+            ctx.searches -= 1  # a second look is not a loss of sight
+            ctx.log.event("thorough", f"  {ctx.target} not found in a full turn: turning again, detecting at every "
+                                      "scale over the whole frame")
+            return State.SEARCH
         if best is not None and ctx.options.refine and ctx.approaches < ctx.cfg.agent.max_approaches:
             self._approach(best)
             return State.SEARCH

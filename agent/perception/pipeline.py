@@ -79,13 +79,15 @@ class Perception:
                      if "embedding" in paths else None)
         self.matcher = PoiMatcher(accept_score, embedding, find_text=self._template_text)
 
-    def observe(self, frame: Frame, poi: PoiSpec) -> Sighting:
-        """Find and measure `poi` in `frame`. Raises ValueError for a frame that is not a usable image."""
+    def observe(self, frame: Frame, poi: PoiSpec, *, thorough: bool = False) -> Sighting:
+        """Find and measure `poi` in `frame`; `thorough` runs every detection scale on the whole frame, whatever
+        the config's multiscale mode (slower; finds text too small for the smallest scale to respond to).
+        Raises ValueError for a frame that is not a usable image."""
         image = _checked_image(frame)
         timings: dict[str, float] = {}
         clock = _Stopwatch(timings)
         with clock("detect"):
-            boxes = self.detector.detect(image, self.cfg.detection_scales)
+            boxes = self.detector.detect(image, self.cfg.detection_scales, multiscale="full" if thorough else None)
         if not boxes:
             return Sighting(poi.name, False, "no text in frame", [], None, None, 0.0, timings)
         with clock("recognize"):

@@ -74,28 +74,35 @@ class TextBox:
         return int(x0), int(y0), int(x1), int(y1)
 
 
+def _checked_mode(multiscale: str) -> str:
+    if multiscale not in ("refine", "full"):
+        raise ValueError(f"multiscale {multiscale!r}: expected 'refine' or 'full'")
+    return multiscale
+
+
 class TextDetector:
     """DB text detector over one reusable onnxruntime session."""
 
     def __init__(self, session: ort.InferenceSession, threshold: float = 0.3, box_threshold: float = 0.5,
                  min_text_height_px: float = 6.0, multiscale: str = "refine") -> None:
-        if multiscale not in ("refine", "full"):
-            raise ValueError(f"multiscale {multiscale!r}: expected 'refine' or 'full'")
-        self.multiscale = multiscale
+        self.multiscale = _checked_mode(multiscale)
         self.session = session
         self.input_name = session.get_inputs()[0].name
         self.threshold = threshold
         self.box_threshold = box_threshold
         self.min_text_height_px = min_text_height_px
 
-    def detect(self, image: np.ndarray, scales: tuple[float, ...] = (1.0,)) -> list[TextBox]:
-        """Text boxes in a BGR image, found at the given scales and merged."""
+    def detect(self, image: np.ndarray, scales: tuple[float, ...] = (1.0,), *,
+               multiscale: str | None = None) -> list[TextBox]:
+        """Text boxes in a BGR image, found at the given scales and merged; `multiscale` overrides the
+        detector's mode for this call."""
+        mode = _checked_mode(multiscale or self.multiscale)
         h, w = image.shape[:2]
         ordered = sorted(set(scales))
         boxes, prob = self._detect_region(image, (0, 0, w, h), ordered[0])
         found = list(boxes)
         for scale in ordered[1:]:
-            regions = ([(0, 0, w, h)] if self.multiscale == "full"
+            regions = ([(0, 0, w, h)] if mode == "full"
                        else self._unresolved_regions(prob, boxes, scale))
             boxes, prob = [], np.zeros((h, w), np.float32)
             for roi in regions:

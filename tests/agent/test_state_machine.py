@@ -82,16 +82,21 @@ def test_search_rotates_in_steps_until_the_poi_is_in_view(sim):
     hw.assert_stopped()
 
 
-def test_search_finding_nothing_fails_after_a_full_turn(sim):
+@pytest.mark.parametrize("thorough", [False, True])
+def test_search_finding_nothing_fails_after_a_full_turn(sim, thorough, tmp_path):
+    cfg = _with_config(sim, agent=dataclasses.replace(sim.cfg.agent, thorough_search=thorough))
     hw = Hardware(lambda base, camera: camera.blackout_after(0))
-    result = _run(sim, FACING_CU, hw)
+    result = _run(cfg, FACING_CU, hw, tmp_path)
     assert result["outcome"] == "failed"
     assert "not found after a full turn (12 views)" in result["reason"]
-    assert result["states"] == ["lost", "search", "failed"]
-    assert hw.camera.reads == 12
-    # Eleven 30° steps: the robot turned 330° and stopped.
+    turns = 2 if thorough else 1  # the thorough turn looks again at every scale over the whole frame
+    assert result["states"] == ["lost"] + ["search"] * turns + ["failed"]
+    assert hw.camera.reads == 12 * turns
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert sum(e["event"] == "thorough" for e in events) == (1 if thorough else 0)
+    # Eleven 30° steps a turn: the robot turned 330° (twice: 660°) and stopped.
     turned = math.degrees(hw.base.true_pose()[2] - FACING_CU[2]) % 360
-    assert abs(turned - 330) < 3
+    assert abs(turned - (330 * turns) % 360) < 3
     hw.assert_stopped()
 
 

@@ -89,6 +89,10 @@ def test_larger_scale_finds_small_text_and_merges_duplicates(det_session):
     refined = TextDetector(det_session).detect(frame, (1.0, 2.0))
     full = TextDetector(det_session, multiscale="full").detect(frame, (1.0, 2.0))
     assert found(single) < found(refined) <= found(full)
+    per_call = TextDetector(det_session).detect(frame, (1.0, 2.0), multiscale="full")  # the agent's thorough look
+    assert [b.quad.tolist() for b in per_call] == [b.quad.tolist() for b in full]
+    with pytest.raises(ValueError, match="expected 'refine' or 'full'"):
+        TextDetector(det_session).detect(frame, (1.0, 2.0), multiscale="everything")
     assert found(full) == len(drawn)
     for boxes in (refined, full):
         for i, b in enumerate(boxes):
