@@ -239,8 +239,8 @@ class _FrameMemo:
 
     def wrap(self, perception) -> None:
         detect, recognize = perception.detector.detect, perception.recognizer.recognize
-        perception.detector.detect = lambda image, scales: self._get(
-            ("detect", _digest(image), tuple(scales)), lambda: detect(image, scales))
+        perception.detector.detect = lambda image, scales, multiscale=None: self._get(
+            ("detect", _digest(image), tuple(scales), multiscale), lambda: detect(image, scales, multiscale=multiscale))
         perception.recognizer.recognize = lambda image, boxes: self._get(
             ("recognize", _digest(image), tuple(b.quad.tobytes() for b in boxes)), lambda: recognize(image, boxes))
 
@@ -264,9 +264,9 @@ class _StepLatency:
         self.samples: list[float] = []
         inner = perception.observe
 
-        def observe(frame, poi):
+        def observe(frame, poi, **options):
             hits = memo.hits
-            sighting = inner(frame, poi)
+            sighting = inner(frame, poi, **options)
             if memo.hits == hits:
                 t = sighting.timings_ms
                 self.samples.append(float(t["total"] if "total" in t else sum(t.values())))
