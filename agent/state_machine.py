@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -40,6 +40,7 @@ class State(enum.Enum):
 TERMINAL = (State.DONE, State.FAILED)
 MAX_PEEKS = 2                             # straight looks at off-centre candidates per search turn
 PEEK_MIN_BEARING_RAD = math.radians(12)   # nearer the centre a straight look shows nothing new
+MIN_LINE_OF_SIGHT_LEG_M = 1.0             # a shorter drive along the line of sight measures no better
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,8 @@ class AgentContext:
     searches: int = 0
     approaches: int = 0
     thorough: bool = False  # every observation detects at every scale over the whole frame
+    line_of_sight_legs: int = 0
+    normal_change_rad: float | None = None  # how far the facade normal moved over the last centring turn
     lost_after_centring: int = 0
     last_frame: Frame | None = None
     replans: int = 0
@@ -178,7 +181,8 @@ class Agent:
         ctx.log.event("observation", found=sighting.found, reason=sighting.reason,
                       score=sighting.match.score if sighting.match else None,
                       text=sighting.match.text if sighting.match else None,
-                      observation=_observation_dict(sighting.observation), timings_ms=sighting.timings_ms)
+                      observation=_observation_dict(sighting.observation), confidence=sighting.confidence,
+                      normal_confidence=sighting.details.get("normal_confidence"), timings_ms=sighting.timings_ms)
         if label and ctx.on_snapshot is not None:
             ctx.on_snapshot(Snapshot(label, frame, sighting))
         return sighting
@@ -321,6 +325,7 @@ class Agent:
 
     def on_centralize(self) -> State:
         ctx = self.ctx
+        ctx.normal_change_rad = None
         obs = ctx.sighting.observation
         if obs is None:
             return self._failed(f"{ctx.target} matched but could not be measured: {ctx.sighting.reason}")
@@ -343,6 +348,10 @@ class Agent:
             ctx.lost_after_centring += 1
             ctx.log.event("lost_after_centring", f"  lost {ctx.target} after centring: {ctx.sighting.reason}")
             return State.SEARCH
+        # A fit to the same facade from the same place must repeat, turned by the turn (a normal network's
+        # per-image error need not)
+        if ctx.sighting.observation is not None and ctx.sighting.details.get("normal_method") == "fit":
+            ctx.normal_change_rad = _normal_change_rad(obs, ctx.sighting.observation, turn)
         return State.PLAN
 
     def on_plan(self) -> State:
@@ -350,8 +359,16 @@ class Agent:
         obs = ctx.sighting.observation
         if obs is None:
             return self._failed(f"{ctx.target} could not be measured: {ctx.sighting.reason}")
+        doubt = self._doubtful_normal()
         try:
             cmd = self._plan(obs, centre=False)
+            if doubt:
+                leg = self._plan(replace(obs, normal=_facing_camera(obs)), centre=False)
+                if leg.distance >= MIN_LINE_OF_SIGHT_LEG_M:
+                    ctx.line_of_sight_legs += 1
+                    ctx.log.event("doubtful_normal", f"  {doubt}: along the line of sight first, "
+                                  f"then measured again (instead of: {cmd.describe()})")
+                    cmd = leg
         except ValueError as exc:
             return self._unplannable(f"cannot plan from this view: {exc}")
         cmd = _ablate(cmd, ctx.options, ctx.center_turn)
@@ -360,6 +377,27 @@ class Agent:
         ctx.commands.append(entry)
         ctx.log.event("plan", "  " + entry["text"], command=entry, method=ctx.cfg.planner.method)
         return State.EXECUTE
+
+    def _doubtful_normal(self) -> str | None:
+        """Why the facade normal of the current sighting is too doubtful to plan a far viewpoint from (None when
+        it is not, or refinement is off, or the line of sight has already been driven once)."""
+        ctx, agent_cfg = self.ctx, self.ctx.cfg.agent
+        if not ctx.options.refine or ctx.line_of_sight_legs:
+            return None
+        confidence = ctx.sighting.details.get("normal_confidence")
+        if confidence is not None and confidence < agent_cfg.doubtful_normal_confidence:
+            return (f"facade normal doubtful (fit confidence {confidence:.2f} < "
+                    f"{agent_cfg.doubtful_normal_confidence:.2f})")
+        change = ctx.normal_change_rad
+        if change is not None and change > math.radians(agent_cfg.doubtful_normal_change_deg):
+            return f"facade normal doubtful (it moved {math.degrees(change):.0f}° over the centring turn)"
+        try:
+            off_normal = abs(_off_normal_rad(ctx.sighting.observation))
+        except ValueError:
+            off_normal = math.pi / 2
+        if off_normal > math.radians(agent_cfg.doubtful_view_angle_deg):  # text that oblique cannot be read
+            return f"facade normal doubtful (it says the sign was read {math.degrees(off_normal):.0f}° off its normal)"
+        return None
 
     def on_execute(self) -> State:
         ctx = self.ctx
@@ -440,6 +478,20 @@ class _Candidate:
     range_m: float | None
 
 
+def _facing_camera(obs: PoiObservation) -> tuple[float, float]:
+    """A normal pointing from the sign straight back at the camera: its viewpoint lies on the line of sight."""
+    x, y = obs.poi_xy
+    r = math.hypot(x, y)
+    return -x / r, -y / r
+
+
+def _normal_change_rad(before: PoiObservation, after: PoiObservation, turn_rad: float) -> float:
+    """How far the facade normal moved between two looks `turn_rad` apart (0 to 90°: a normal has either sign)."""
+    rotated = math.atan2(before.normal[1], before.normal[0]) - turn_rad
+    change = abs(wrap_angle(math.atan2(after.normal[1], after.normal[0]) - rotated))
+    return min(change, math.pi - change)
+
+
 def _off_normal_rad(obs: PoiObservation) -> float:
     """Angle between the line of sight to the sign and its facade normal (0: straight in front of it)."""
     nx, ny = facing_normal(obs)
@@ -448,8 +500,6 @@ def _off_normal_rad(obs: PoiObservation) -> float:
 
 def _ablate(cmd: PathCommand, options: AgentOptions, center_turn: float) -> PathCommand:
     """Table 2's ablations: drop the turns (drive straight ahead) or the drive (turn only)."""
-    from dataclasses import replace
-
     turn1, distance, turn2 = cmd.turn1, cmd.distance, cmd.turn2
     if not options.rotate:
         turn1 = turn2 = 0.0

@@ -154,6 +154,22 @@ def test_a_plan_longer_than_the_drive_limit_ends_the_run_without_moving_off(sim)
     hw.assert_stopped()
 
 
+def test_a_doubtful_normal_is_measured_again_from_the_line_of_sight(sim, tmp_path):
+    doubting = _with_config(sim, agent=dataclasses.replace(sim.cfg.agent, doubtful_normal_confidence=1.0))
+    hw = Hardware()
+    result = _run(doubting, FACING_CU, hw, tmp_path)
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert sum(e["event"] == "doubtful_normal" for e in events) == 1
+    leg, *rest = result["commands"]
+    assert abs(leg["turn1_deg"] + leg["turn2_deg"]) < 1.0 and leg["distance_m"] >= 1.0  # straight at the sign
+    assert rest, "the viewpoint is planned again from the end of the leg"
+    assert result["outcome"] == "done", result["reason"]
+    assert result["position_error_m"] < 0.5 and result["heading_error_deg"] < 5
+    hw.assert_stopped()
+    plain = _run(sim, FACING_CU, Hardware())
+    assert plain["commands"][0]["distance_m"] != pytest.approx(leg["distance_m"], abs=0.05)
+
+
 def test_refinement_off_reports_the_unverified_view(sloppy_sim):
     hw = Hardware()
     result = _run(sloppy_sim, FACING_CU, hw, seed=5, options=AgentOptions(refine=False))
@@ -212,6 +228,24 @@ def test_off_normal_angle_is_the_viewing_angle(facade_deg, bearing_deg):
     for sign in (1, -1):
         obs = PoiObservation(b, 6.0, (sign * math.cos(back), sign * math.sin(back)), 0.1, None)
         assert math.degrees(_off_normal_rad(obs)) == pytest.approx(facade_deg, abs=1e-9)
+
+
+@pytest.mark.parametrize("turn_deg, moved_deg", [(0, 0), (30, 0), (-25, 12), (40, -70), (10, 89)])
+def test_a_normal_seen_again_after_a_turn_has_moved_by_the_misfit_only(turn_deg, moved_deg):
+    # The facade stays put: turning the camera by t turns its normal by -t in the camera frame; whatever else
+    # it moved is the measurement's disagreement, 0-90° whichever way each normal points.
+    from agent.geometry import PoiObservation
+    from agent.state_machine import _normal_change_rad
+
+    before_deg = 160.0
+    after_deg = before_deg - turn_deg + moved_deg
+    for flip in (1, -1):
+        before = PoiObservation(0.1, 8.0, (math.cos(math.radians(before_deg)), math.sin(math.radians(before_deg))),
+                                0.1)
+        after = PoiObservation(0.0, 8.0, (flip * math.cos(math.radians(after_deg)),
+                                          flip * math.sin(math.radians(after_deg))), 0.1)
+        change = math.degrees(_normal_change_rad(before, after, math.radians(turn_deg)))
+        assert change == pytest.approx(abs(moved_deg), abs=1e-9)
 
 
 def _lookalike_world(tmp_path: Path, gs25_is_poi: bool):
