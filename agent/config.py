@@ -206,13 +206,13 @@ class AgentConfig:
     thorough_search: bool = True
     # A viewpoint planned from a wrong facade normal is off by its distance from the sign times the error, and the
     # sign is then read too obliquely to re-plan: with a doubtful normal, drive along the line of sight first (the
-    # sign stays in view) and measure the normal again from there. 0 turns this off.
-    doubtful_normal_confidence: float = spec(0.5, ge=0, le=1,
-                                             doc="a facade fit less confident than this is measured again closer")
+    # sign stays in view) and measure the normal again from there.
+    doubtful_normal_confidence: float = spec(0.5, ge=0, le=1, doc="a facade fit less confident than this is doubtful")
     doubtful_normal_change_deg: float = spec(15.0, gt=0, le=90,
                                              doc="... and so is a fit that moved more than this over the centring turn")
-    doubtful_view_angle_deg: float = spec(75.0, gt=0, le=90,
-                                          doc="... and a normal saying the sign was read more obliquely than this")
+    # (the perception evaluation reads no sign seen more than 75° off its normal)
+    doubtful_normal_view_angle_deg: float = spec(75.0, gt=0, le=90,
+                                                 doc="... and a normal saying the sign was read more obliquely")
 
 
 @dataclass(frozen=True)

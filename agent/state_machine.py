@@ -395,7 +395,7 @@ class Agent:
             off_normal = abs(_off_normal_rad(ctx.sighting.observation))
         except ValueError:
             off_normal = math.pi / 2
-        if off_normal > math.radians(agent_cfg.doubtful_view_angle_deg):  # text that oblique cannot be read
+        if off_normal > math.radians(agent_cfg.doubtful_normal_view_angle_deg):  # no text that oblique is read
             return f"facade normal doubtful (it says the sign was read {math.degrees(off_normal):.0f}° off its normal)"
         return None
 
