@@ -88,7 +88,7 @@ class AgentContext:
     searches: int = 0
     approaches: int = 0
     thorough: bool = False  # every observation detects at every scale over the whole frame
-    line_of_sight_legs: int = 0
+    line_of_sight_driven: bool = False  # once per run, for a doubtful normal
     normal_change_rad: float | None = None  # how far the facade normal moved over the last centring turn
     lost_after_centring: int = 0
     last_frame: Frame | None = None
@@ -365,7 +365,7 @@ class Agent:
             if doubt:
                 leg = self._plan(replace(obs, normal=_facing_camera(obs)), centre=False)
                 if leg.distance >= MIN_LINE_OF_SIGHT_LEG_M:
-                    ctx.line_of_sight_legs += 1
+                    ctx.line_of_sight_driven = True
                     ctx.log.event("doubtful_normal", f"  {doubt}: along the line of sight first, "
                                   f"then measured again (instead of: {cmd.describe()})")
                     cmd = leg
@@ -382,7 +382,7 @@ class Agent:
         """Why the facade normal of the current sighting is too doubtful to plan a far viewpoint from (None when
         it is not, or refinement is off, or the line of sight has already been driven once)."""
         ctx, agent_cfg = self.ctx, self.ctx.cfg.agent
-        if not ctx.options.refine or ctx.line_of_sight_legs:
+        if not ctx.options.refine or ctx.line_of_sight_driven:
             return None
         confidence = ctx.sighting.details.get("normal_confidence")
         if confidence is not None and confidence < agent_cfg.doubtful_normal_confidence:

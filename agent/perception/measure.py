@@ -228,6 +228,7 @@ def measure_poi(image: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics, 
     if edges is None:
         edges = (float(np.linalg.norm(quad[3] - quad[0])), float(np.linalg.norm(quad[2] - quad[1])))
     u = perspective_centre_column(quad, *edges)
+    beside = None  # the facade fit beside the sign, when the sign's own depth was too thin
     try:
         z, valid_share, spread = poi_depth(depth_m, quad)
         depth_source, depth_confidence = "sign", min(1.0, valid_share / FULL_DEPTH_SHARE)
@@ -243,8 +244,8 @@ def measure_poi(image: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics, 
     try:
         if normals is not None:
             facade = normal_from_estimate(normals, quad, poi_xy)
-        else:
-            facade = fit_facade_normal(facade_points(depth_m, intrinsics, quad), poi_xy)
+        else:  # the same points give the same fit: the one that gave the depth is the normal too
+            facade = beside or fit_facade_normal(facade_points(depth_m, intrinsics, quad), poi_xy)
     except FacadeError as exc:
         raise MeasureError(f"no facade normal: {exc}") from None
     sign_height = (edges[0] + edges[1]) / 2.0 * (sign_to_text or 1.0)
