@@ -229,7 +229,7 @@ class Create2Base(DeviceContext):
             self._write(bytes([Op.SAFE]))
             self._clock.sleep(MODE_CHANGE_SETTLE_S)
             self._write(_packet_list_command(Op.STREAM, STREAM_PACKETS))
-            self._read_state("connect")
+            self._read_state("connect", settling=True)
         except DeviceError:
             self._release()
             raise
@@ -313,13 +313,16 @@ class Create2Base(DeviceContext):
             pass
         return DeviceError(f"Create 2 on {self.port}: {problem}")
 
-    def _read_state(self, during: str) -> None:
-        """Take in every stream frame received so far, waiting for one if none is new; check the OI mode."""
+    def _read_state(self, during: str, settling: bool = False) -> None:
+        """Take in every stream frame received so far, waiting for one if none is new; check the OI mode.
+        `settling` (just after Start and Safe): frames sent before the robot took the mode change may still be
+        arriving, so wait, up to the reply timeout, for one in a driving mode."""
         deadline = Timeout(self._reply_timeout_s)
         received, newest = 0, None
         while True:
             waiting = self._io(lambda: self._serial.in_waiting)
-            if newest is not None and waiting == 0:
+            settled = newest is not None and (not settling or newest[OI_MODE.id] in DRIVING_MODES)
+            if (settled and waiting == 0) or (newest is not None and deadline.expired()):
                 break
             if deadline.expired():
                 raise self._no_reply(during, received)
