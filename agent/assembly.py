@@ -11,13 +11,7 @@ import math
 from dataclasses import replace
 
 from agent.config import ConfigError, RobotConfig
-from agent.geometry import CameraMount
-from drivers.interfaces import Intrinsics
-
-
-def camera_mount(cfg: RobotConfig) -> CameraMount:
-    m = cfg.camera.mount
-    return CameraMount(x=m.x_m, y=m.y_m, yaw=m.yaw_rad)
+from agent.kernel.interfaces import Intrinsics
 
 
 def camera_intrinsics(cfg: RobotConfig) -> Intrinsics:
@@ -80,7 +74,7 @@ def make_depth_estimator(cfg: RobotConfig, *, simulated: bool, seed: int = 0):
     if simulated:
         from mocks.sim_perception import SimMonocularDepth
 
-        return SimMonocularDepth.from_config(cfg.depth, seed)
+        return SimMonocularDepth.from_config(cfg.depth.sim_error, mono.scale_m, seed)
     raise ConfigError(cfg.source, "depth.monocular.model", None,
                       "depth.source is 'monocular' but no model is configured: give an ONNX depth model path")
 
@@ -95,7 +89,7 @@ def make_normal_estimator(cfg: RobotConfig, *, simulated: bool, seed: int = 0):
             raise ConfigError(cfg.source, "perception.normal_source", source, "'sim' exists only in the simulator")
         from mocks.sim_perception import SimNormalNet
 
-        return SimNormalNet.from_config(cfg.depth, seed)
+        return SimNormalNet.from_config(cfg.depth.sim_error, seed)
     if not cfg.perception.normal_model:
         raise ConfigError(cfg.source, "perception.normal_model", None, "normal_source 'model' needs a model path")
     from agent.perception.depth import OnnxNormals

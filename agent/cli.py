@@ -346,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _user_errors() -> tuple[type[BaseException], ...]:
     from agent.config import ConfigError
-    from drivers.interfaces import DeviceError
+    from agent.kernel.interfaces import DeviceError
 
     errors: list[type[BaseException]] = [UsageError, ConfigError, DeviceError]
     try:
@@ -364,7 +364,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if func is None:
         parser.print_help()
         return EXIT_USAGE
-    from agent import interrupts
+    from agent.kernel import interrupts
 
     interrupts.install()
     try:

@@ -12,7 +12,9 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 from agent.devices import BASE_DRIVERS
-from agent.validation import ConfigError, Tagged, build, read_yaml, spec
+from agent.kernel.camera_config import Mount
+from mocks.sim_perception import SimDepthErrorConfig
+from agent.kernel.validation import ConfigError, Tagged, build, read_yaml, spec
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 ROBOT_CONFIG_DIR = REPO_ROOT / "configs" / "robots"
@@ -33,20 +35,6 @@ def display_path(path: Path) -> str:
 CREATE2_MAX_RATE_HZ = 66.0  # the Open Interface streams sensor packets every 15 ms
 DepthSource = Literal["monocular", "stereo", "sim"]
 PlanMethod = Literal["exact", "paper"]
-
-
-@dataclass(frozen=True)
-class Mount:
-    """Camera pose on the base, base frame (x forward, y left), yaw CCW-positive."""
-
-    x_m: float = spec(0.0, ge=-2.0, le=2.0)
-    y_m: float = spec(0.0, ge=-2.0, le=2.0)
-    yaw_deg: float = spec(0.0, ge=-180.0, le=180.0)
-    z_m: float = spec(1.0, ge=0.0, le=5.0, doc="optical centre height above the ground (the camera is level)")
-
-    @property
-    def yaw_rad(self) -> float:
-        return math.radians(self.yaw_deg)
 
 
 @dataclass(frozen=True)
@@ -101,16 +89,6 @@ class MonocularDepthConfig:
     def __post_init__(self) -> None:
         if any(s <= 0 for s in self.input_std):
             raise ValueError(f"depth.monocular.input_std must be > 0 per channel, got {list(self.input_std)}")
-
-
-@dataclass(frozen=True)
-class SimDepthErrorConfig:
-    """Error model of the simulated 'monocular' depth and normal sources (documented in mocks/sim_perception.py)."""
-
-    scale_sigma: float = spec(0.15, ge=0, le=1, doc="per-image multiplicative depth scale error, one sigma")
-    spatial_sigma: float = spec(0.10, ge=0, le=1, doc="smooth spatial relative depth error, one sigma")
-    spatial_scale_px: float = spec(80.0, gt=0, doc="correlation length of the spatial error")
-    normal_sigma_deg: float = spec(15.0, ge=0, le=90, doc="angular error of the simulated normal network")
 
 
 @dataclass(frozen=True)

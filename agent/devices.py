@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from agent.clock import Clock
+from agent.kernel.clock import Clock
 from drivers.bases.create2_config import Create2BaseConfig
 from drivers.bases.dynamixel_config import DynamixelBaseConfig
-from drivers.interfaces import DeviceError, DifferentialBase
+from agent.kernel.interfaces import DeviceError, DifferentialBase
 from mocks.mock_base_config import MockBaseConfig
 
 PROBE_IDS = range(0, 10)  # pinged besides the configured ids: finds servos whose id was never changed or mixed up

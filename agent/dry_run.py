@@ -26,16 +26,17 @@ import cv2
 import numpy as np
 
 from agent.assembly import camera_intrinsics, make_base, make_depth_estimator, make_normal_estimator, make_perception
-from agent.clock import Clock, RealClock, SimClock
+from agent.kernel.clock import Clock, RealClock, SimClock
 from agent.config import ROBOT_CONFIG_DIR, ConfigError, RobotConfig, load_robot_config
 from agent.devices import BASE_DRIVERS
 from agent.executor import Executor
-from agent.geometry import apply_path, compose, wrap_angle
+from agent.geometry import apply_path
+from agent.kernel.poses import compose, wrap_angle
 from agent.perception.pipeline import Perception, PoiSpec, annotate
 from agent.run_log import RunLog
 from agent.state_machine import Agent, AgentContext, AgentOptions, Snapshot
-from drivers.bases.wheel_base_config import WheelBaseConfig
-from drivers.interfaces import Camera, DifferentialBase, Intrinsics
+from agent.kernel.wheel_base import WheelBaseConfig
+from agent.kernel.interfaces import Camera, DifferentialBase, Intrinsics
 from mocks.mock_base import MockBase
 from mocks.hil import FaultInjector
 from mocks.mock_base_config import MockBaseConfig

@@ -20,10 +20,12 @@ from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Any, Callable, Literal
 
-from agent.clock import Clock
+from agent.kernel.clock import Clock
 from agent.config import ExecutorConfig, RobotConfig
-from agent.kinematics import DiffDrive, Odometry, Pose
-from drivers.interfaces import DifferentialBase, HazardStop, WheelState
+from agent.kernel.poses import Pose
+from agent.kernel.wheel_base import DiffDrive
+from agent.kinematics import Odometry
+from agent.kernel.interfaces import DifferentialBase, HazardStop, WheelState
 
 FaultKind = Literal["timeout", "stall", "slip", "cancelled", "comm", "limit", "hazard"]
 PrimitiveKind = Literal["rotate", "drive"]

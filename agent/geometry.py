@@ -17,6 +17,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
+from agent.kernel.camera_config import Mount
+from agent.kernel.poses import rotate, wrap_angle
+
 Method = Literal["exact", "paper"]
 METHODS: tuple[str, ...] = ("exact", "paper")
 
@@ -27,14 +30,6 @@ NORMAL_UNIT_TOLERANCE = 1e-3
 MIN_VIEW_ANGLE_RAD = math.radians(1.0)
 # The paper divides by tan∠EPB; below this the lateral offset (PB − CR)/tan∠EPB is numerically meaningless.
 PAPER_MIN_TILT_RAD = 1e-6
-
-
-def wrap_angle(angle: float) -> float:
-    """The angle wrapped to (−π, π]."""
-    if not math.isfinite(angle):
-        raise ValueError(f"cannot wrap a non-finite angle: {angle!r}")
-    wrapped = math.remainder(angle, math.tau)
-    return math.pi if wrapped <= -math.pi else wrapped
 
 
 def bearing_from_column(u: float, fx: float, cx: float) -> float:
@@ -122,6 +117,10 @@ class CameraMount:
         for name in ("x", "y", "yaw"):
             object.__setattr__(self, name, _finite(f"camera mount {name}", getattr(self, name)))
 
+    @classmethod
+    def from_config(cls, mount: Mount) -> "CameraMount":
+        return cls(x=mount.x_m, y=mount.y_m, yaw=mount.yaw_rad)
+
 
 @dataclass(frozen=True)
 class PathCommand:
@@ -202,18 +201,6 @@ def camera_goal(obs: PoiObservation, optimal_ratio: float) -> tuple[tuple[float,
     return (px + standoff * nx, py + standoff * ny), math.atan2(-ny, -nx)
 
 
-def _rotate(angle: float, x: float, y: float) -> tuple[float, float]:
-    c, s = math.cos(angle), math.sin(angle)
-    return c * x - s * y, s * x + c * y
-
-
-def compose(pose_xy_yaw: Sequence[float], local_xy_yaw: Sequence[float]) -> tuple[float, float, float]:
-    """SE(2): the pose `local_xy_yaw`, given in the frame of `pose_xy_yaw`, expressed in that pose's parent frame."""
-    x, y, yaw = pose_xy_yaw
-    dx, dy = _rotate(yaw, local_xy_yaw[0], local_xy_yaw[1])
-    return x + dx, y + dy, yaw + local_xy_yaw[2]
-
-
 def apply_path(pose_xy_yaw: Sequence[float], cmd: PathCommand) -> tuple[float, float, float]:
     """The base pose (x, y, yaw) after executing `cmd` exactly from `pose_xy_yaw` (pure SE(2) composition)."""
     x, y, yaw = (_finite("pose", v) for v in pose_xy_yaw)
@@ -229,7 +216,7 @@ def _exact_centring_turn(obs: PoiObservation, mount: CameraMount) -> float:
     After rotating by θ the axis passes through P_b iff ρ·sin(φ_b − ψ_c − θ) = e, with e = cross(axis, t_c) the
     axis line's offset from the rotation centre; the principal root has the POI ahead of the camera.
     """
-    px, py = _rotate(mount.yaw, *obs.poi_xy)
+    px, py = rotate(mount.yaw, *obs.poi_xy)
     px, py = px + mount.x, py + mount.y
     rho, reach = math.hypot(px, py), math.hypot(mount.x, mount.y)
     # Points on the axis ahead of the camera are farther from the rotation centre than the camera itself.
@@ -244,8 +231,8 @@ def _plan_exact(obs: PoiObservation, optimal_ratio: float, mount: CameraMount, c
     (tx, ty), heading = camera_goal(obs, optimal_ratio)
     # Camera goal in the base frame, then the base pose that puts the camera there: the base heading equals the
     # camera-frame goal heading (camera yaw = base yaw + mount yaw), the position is T_b − R(heading)·t_c.
-    gx, gy = _rotate(mount.yaw, tx, ty)
-    ox, oy = _rotate(heading, mount.x, mount.y)
+    gx, gy = rotate(mount.yaw, tx, ty)
+    ox, oy = rotate(heading, mount.x, mount.y)
     gx, gy = gx + mount.x - ox, gy + mount.y - oy
     center_turn = _exact_centring_turn(obs, mount) if centre else 0.0
     turn1 = wrap_angle(math.atan2(gy, gx) - center_turn)

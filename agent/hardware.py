@@ -8,7 +8,7 @@ from typing import Any, Callable
 
 from agent.assembly import make_base
 from agent.devices import BASE_DRIVERS
-from agent.clock import RealClock
+from agent.kernel.clock import RealClock
 from agent.config import load_robot_config
 from agent.consent import user_says_yes
 from agent.executor import ExecutionFault, Executor

@@ -105,7 +105,7 @@ class ViewEvaluator:
 
     def frame(self, view: View, depth: str):
         """The view's frame from a fresh camera of that depth source, and the ground-truth render."""
-        from agent.clock import SimClock
+        from agent.kernel.clock import SimClock
         from mocks.mock_camera import MockCamera, MockStereoCamera
 
         sim, cfg = self.sim, self.sim.cfg

@@ -10,12 +10,12 @@ from typing import Any, Callable
 
 import cv2
 
-from agent.assembly import camera_mount, make_base, make_camera, make_perception
-from agent.clock import RealClock
+from agent.assembly import make_base, make_camera, make_perception
+from agent.kernel.clock import RealClock
 from agent.config import ConfigError, RobotConfig, load_robot_config
 from agent.consent import user_says_yes
 from agent.executor import Executor
-from agent.geometry import plan_path
+from agent.geometry import CameraMount, plan_path
 from agent.perception.pipeline import PoiSpec, annotate
 from agent.run_log import RunLog
 from agent.state_machine import Agent, AgentContext, Snapshot
@@ -63,7 +63,7 @@ def real_run(*, config_path: Path, poi: str, assume_yes: bool, dry_plan: bool, o
         cv2.imwrite(str(run_dir / "view.png"), annotate(frame.color, sighting))
         if not sighting.found or sighting.observation is None:
             return {"outcome": "failed", "reason": sighting.reason, "run_dir": str(run_dir)}
-        cmd = plan_path(sighting.observation, cfg.planner.optimal_ratio, mount=camera_mount(cfg),
+        cmd = plan_path(sighting.observation, cfg.planner.optimal_ratio, mount=CameraMount.from_config(cfg.camera.mount),
                         method=cfg.planner.method, centre=True)
         if echo:
             echo(cmd.describe())

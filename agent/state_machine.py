@@ -15,17 +15,16 @@ from typing import Any, Callable
 
 import numpy as np
 
-from agent import interrupts
-from agent.assembly import camera_mount
+from agent.kernel import interrupts
 from agent.config import RobotConfig
 from agent.executor import ExecutionFault, ExecutionReport, Executor
-from agent.geometry import (CameraMount, PathCommand, PoiObservation, bearing_from_column, compose, facing_normal,
-                            plan_path, wrap_angle)
+from agent.geometry import CameraMount, PathCommand, PoiObservation, bearing_from_column, facing_normal, plan_path
+from agent.kernel.poses import compose, wrap_angle
 from agent.perception.matching import PoiMatch
 from agent.perception.pipeline import Perception, PoiSpec, Sighting
 from agent.perception.text_normalize import text_similarity
 from agent.run_log import RunLog
-from drivers.interfaces import Camera, DifferentialBase, Frame
+from agent.kernel.interfaces import Camera, DifferentialBase, Frame
 
 
 class State(enum.Enum):
@@ -104,7 +103,7 @@ class AgentContext:
 
     @property
     def mount(self) -> CameraMount:
-        return camera_mount(self.cfg)
+        return CameraMount.from_config(self.cfg.camera.mount)
 
     @property
     def poi(self) -> PoiSpec:

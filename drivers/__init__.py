@@ -1,1 +1,1 @@
-"""Adapters to real hardware behind small interfaces (see drivers.interfaces)."""
+"""Adapters to real hardware behind small interfaces (see agent.kernel.interfaces)."""

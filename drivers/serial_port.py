@@ -12,7 +12,7 @@ import termios
 
 import serial
 
-from drivers.interfaces import DeviceError
+from agent.kernel.interfaces import DeviceError
 
 
 def open_exclusive(port: str, baud: int, *, timeout_s: float | None, write_timeout_s: float | None = None,

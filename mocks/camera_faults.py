@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drivers.interfaces import Camera, DeviceContext, Frame, Intrinsics
+from agent.kernel.interfaces import Camera, DeviceContext, Frame, Intrinsics
 
 
 class FaultyCamera(DeviceContext):

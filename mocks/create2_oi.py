@@ -50,7 +50,7 @@ import threading
 from dataclasses import dataclass
 from typing import Callable
 
-from agent.clock import Clock, RealClock
+from agent.kernel.clock import Clock, RealClock
 from mocks.pty_link import PtyLink
 
 # [Serial Port Settings, p. 4]: 115200 baud, 8 data bits, no parity, 1 stop bit, no flow control.

@@ -53,7 +53,7 @@ from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Callable
 
-from agent.clock import Clock, RealClock
+from agent.kernel.clock import Clock, RealClock
 from drivers.bases.dynamixel_table import (
     BAUD_RATE_CODES, BROADCAST_ID, BUS_WATCHDOG_MAX, BUS_WATCHDOG_TRIPPED, BUS_WATCHDOG_UNIT_MS, CONTROL_TABLE_SIZE,
     CRC16_POLYNOMIAL, ERR_ACCESS, ERR_CRC, ERR_DATA_LENGTH, ERR_DATA_LIMIT, ERR_DATA_RANGE, ERR_INSTRUCTION,

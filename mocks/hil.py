@@ -21,9 +21,8 @@ import time
 from dataclasses import replace
 from typing import Callable
 
-from agent.clock import Clock
-from agent.geometry import wrap_angle
-from agent.kinematics import Pose, integrate_arc
+from agent.kernel.clock import Clock
+from agent.kernel.poses import Pose, integrate_arc, wrap_angle
 from drivers.bases.create2_config import Create2BaseConfig
 from drivers.bases.dynamixel_config import DynamixelBaseConfig
 from drivers.bases.dynamixel_table import BAUD_RATE_CODES

@@ -15,11 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.clock import Clock
+from agent.kernel.clock import Clock
 from mocks.mock_base_config import MockBaseConfig
-from agent.geometry import wrap_angle
-from agent.kinematics import Pose, integrate_arc
-from drivers.interfaces import DeviceContext, DeviceError, WheelState
+from agent.kernel.poses import Pose, integrate_arc, wrap_angle
+from agent.kernel.interfaces import DeviceContext, DeviceError, WheelState
 
 DEVICE = "mock base"
 WHEELS = ("left", "right")
@@ -47,7 +46,7 @@ class _Fault:
 
 
 class MockBase(DeviceContext):
-    """Implements drivers.interfaces.DifferentialBase. `true_pose()` is the world-frame ground truth."""
+    """Implements agent.kernel.interfaces.DifferentialBase. `true_pose()` is the world-frame ground truth."""
 
     def __init__(self, clock: Clock, *, wheel_radius_m: float, wheel_separation_m: float, max_wheel_rad_s: float,
                  max_wheel_accel_rad_s2: float, ticks_per_rev: float, motor_time_constant_s: float = 0.05,

@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-from agent.validation import spec
-from drivers.bases.wheel_base_config import WheelBaseConfig
+from agent.kernel.validation import spec
+from agent.kernel.wheel_base import WheelBaseConfig
 
 
 @dataclass(frozen=True)

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 from typing import Callable
 
-from agent.clock import Clock
-from agent.config import Mount
-from agent.geometry import compose
-from drivers.interfaces import DeviceContext, DeviceError, Frame, Intrinsics
+from agent.kernel.clock import Clock
+from agent.kernel.camera_config import Mount
+from agent.kernel.poses import compose
+from agent.kernel.interfaces import DeviceContext, DeviceError, Frame, Intrinsics
 from mocks.renderer import Render, Renderer
 from mocks.stereo import StereoMatcher
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 from mocks import textures as tx
 from mocks.world import Facade, Sign, World
 

@@ -17,7 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 from mocks.renderer import Renderer
 from mocks.world import World, optimal_distance_m
 

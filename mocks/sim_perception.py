@@ -35,12 +35,13 @@ same sequence of frames gives the same numbers, and every frame gets fresh error
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from agent.config import DepthConfig
-from drivers.interfaces import Frame
+from agent.kernel.interfaces import Frame
+from agent.kernel.validation import spec
 
 # Share of the normal error variance that is one offset per image (the rest varies smoothly across the image).
 NORMAL_IMAGE_VARIANCE_SHARE = 0.5
@@ -49,6 +50,17 @@ NORMAL_IMAGE_VARIANCE_SHARE = 0.5
 FIELD_SAMPLES_PER_CORRELATION = 8
 # A unit normal from the renderer has length 1; anything farther off than this is "no normal here".
 UNIT_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class SimDepthErrorConfig:
+    """The robot config's `depth.sim_error` section: the error model above, for the simulated depth and normals."""
+
+    scale_sigma: float = spec(0.15, ge=0, le=1, doc="per-image multiplicative depth scale error, one sigma")
+    spatial_sigma: float = spec(0.10, ge=0, le=1, doc="smooth spatial relative depth error, one sigma")
+    spatial_scale_px: float = spec(80.0, gt=0, doc="correlation length of the spatial error")
+    normal_sigma_deg: float = spec(15.0, ge=0, le=90, doc="angular error of the simulated normal network")
+
 
 
 def smooth_gaussian_field(rng: np.random.Generator, height: int, width: int, correlation_px: float,
@@ -120,10 +132,9 @@ class SimMonocularDepth:
         self._calls = 0
 
     @classmethod
-    def from_config(cls, depth_cfg: DepthConfig, seed: int = 0) -> "SimMonocularDepth":
-        err = depth_cfg.sim_error
-        return cls(err.scale_sigma, err.spatial_sigma, err.spatial_scale_px, depth_cfg.monocular.scale_m,
-                   seed=seed)
+    def from_config(cls, err: SimDepthErrorConfig, scale_m: float, seed: int = 0) -> "SimMonocularDepth":
+        """`scale_m`: the emulated network's distance correction M (`depth.monocular.scale_m`)."""
+        return cls(err.scale_sigma, err.spatial_sigma, err.spatial_scale_px, scale_m, seed=seed)
 
     def depth(self, frame: Frame) -> np.ndarray:
         true_depth = _true_field(frame, "depth_m", "SimMonocularDepth")
@@ -158,8 +169,7 @@ class SimNormalNet:
         self._calls = 0
 
     @classmethod
-    def from_config(cls, depth_cfg: DepthConfig, seed: int = 0) -> "SimNormalNet":
-        err = depth_cfg.sim_error
+    def from_config(cls, err: SimDepthErrorConfig, seed: int = 0) -> "SimNormalNet":
         return cls(err.normal_sigma_deg, err.spatial_scale_px, seed=seed)
 
     def normals(self, frame: Frame) -> np.ndarray:

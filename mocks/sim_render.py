@@ -7,8 +7,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from agent.config import Mount
-from drivers.interfaces import Intrinsics
+from agent.kernel.camera_config import Mount
+from agent.kernel.interfaces import Intrinsics
 from mocks.map_view import MapView
 from mocks.mock_camera import camera_world_pose
 from mocks.renderer import Render, Renderer

@@ -14,7 +14,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 
 # cv2.StereoSGBM returns disparity in 1/16 px fixed point.
 SGBM_DISPARITY_SCALE = 16.0

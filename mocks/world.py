@@ -16,7 +16,7 @@ from typing import Literal
 
 import numpy as np
 
-from agent.validation import ConfigError, build, read_yaml, spec
+from agent.kernel.validation import ConfigError, build, read_yaml, spec
 
 FacadeTexture = Literal["brick", "plaster", "glass"]
 GroundTexture = Literal["asphalt", "pavers"]

@@ -19,7 +19,7 @@ import numpy as np
 
 from agent.config import MonocularDepthConfig
 from agent.perception.models import ModelError, onnx_session
-from drivers.interfaces import Frame
+from agent.kernel.interfaces import Frame
 
 UNIT_INPUT = ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5))  # mean, std: [0, 1] -> [-1, 1]
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 
 BAND_WIDTHS = 1.0          # the band reaches this many box widths left and right of the box
 MAX_COLUMNS = 160          # columns sampled across the band (more adds time, not accuracy)

@@ -26,7 +26,7 @@ import numpy as np
 from agent.geometry import PoiObservation
 from agent.perception.facade import (FacadeError, NormalEstimate, facade_points, fit_facade_normal,
                                      normal_from_estimate)
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 
 MIN_VALID_DEPTH_PX = 5
 MIN_VALID_DEPTH_SHARE = 0.2    # of the box's pixels

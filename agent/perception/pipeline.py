@@ -23,7 +23,7 @@ from agent.perception.models import ensure_models, onnx_session
 from agent.perception.sources import DepthEstimator, NormalEstimator
 from agent.perception.text_detection import TextBox, TextDetector
 from agent.perception.text_recognition import TextRecognizer
-from drivers.interfaces import Frame
+from agent.kernel.interfaces import Frame
 
 __all__ = ["Perception", "PoiSpec", "Sighting", "annotate"]
 

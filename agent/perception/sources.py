@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from drivers.interfaces import Frame
+from agent.kernel.interfaces import Frame
 
 
 class DepthEstimator(Protocol):

@@ -23,10 +23,10 @@ from enum import IntEnum
 import serial
 from serial.serialutil import Timeout
 
-from agent.clock import Clock, RealClock
+from agent.kernel.clock import Clock, RealClock
 from drivers.bases.create2_config import (COUNTS_PER_REV, DEFAULT_BAUD, MAX_WHEEL_SPEED_MM_S, WHEEL_BASE_M,
                                           WHEEL_DIAMETER_M, Create2BaseConfig)
-from drivers.interfaces import DeviceContext, DeviceError, HazardStop, WheelState
+from agent.kernel.interfaces import DeviceContext, DeviceError, HazardStop, WheelState
 from drivers.serial_port import open_exclusive
 
 

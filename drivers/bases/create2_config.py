@@ -10,8 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from agent.validation import spec
-from drivers.bases.wheel_base_config import WheelBaseConfig
+from agent.kernel.validation import spec
+from agent.kernel.wheel_base import WheelBaseConfig
 
 # iRobot Create 2 Open Interface Specification (based on the Roomba 600), packets 43/44 "Left/Right Encoder
 # Counts": 508.8 counts per wheel revolution, 72.0 mm wheel diameter, 235.0 mm between the wheels.

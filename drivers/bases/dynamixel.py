@@ -21,14 +21,14 @@ from typing import Any, Callable, Iterable, NoReturn
 import serial
 from dynamixel_sdk import COMM_RX_TIMEOUT, COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHandler, PortHandler
 
-from agent.clock import Clock, RealClock
+from agent.kernel.clock import Clock, RealClock
 from drivers.bases.dynamixel_config import DynamixelBaseConfig
 from drivers.bases.dynamixel_table import (
     BAUD_RATE_CODES, BUS_WATCHDOG_MAX, BUS_WATCHDOG_TRIPPED, BUS_WATCHDOG_UNIT_MS, MAX_ID, MODEL_NAMES_BY_NUMBER,
     MODELS, OPERATING_MODE_VELOCITY, STATUS_ALERT, TICKS_PER_REV, VELOCITY_UNIT_RPM, WHEEL_BLOCK_ADDRESS,
     WHEEL_BLOCK_SIZE, decode_hardware_error,
 )
-from drivers.interfaces import DeviceContext, DeviceError, WheelState
+from agent.kernel.interfaces import DeviceContext, DeviceError, WheelState
 from drivers.serial_port import open_exclusive
 
 log = logging.getLogger(__name__)

@@ -9,9 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from agent.validation import spec
+from agent.kernel.validation import spec
 from drivers.bases.dynamixel_table import BAUD_RATE_CODES, BUS_WATCHDOG_MAX, BUS_WATCHDOG_UNIT_MS, MAX_ID, MODELS
-from drivers.bases.wheel_base_config import WheelBaseConfig
+from agent.kernel.wheel_base import WheelBaseConfig
 
 # The X-series baud rates the SDK can set on a serial line (4.5 Mbaud is not a standard termios rate).
 SUPPORTED_BAUDS = tuple(b for b in BAUD_RATE_CODES.values() if b <= 4_000_000)

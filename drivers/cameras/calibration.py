@@ -19,9 +19,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from agent.validation import MISSING as MISSING
-from agent.validation import ConfigError, read_yaml
-from drivers.interfaces import Intrinsics
+from agent.kernel.validation import MISSING as MISSING
+from agent.kernel.validation import ConfigError, read_yaml
+from agent.kernel.interfaces import Intrinsics
 
 OPENCV_DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
 ROS_DISTORTION_MODELS = ("plumb_bob", "rational_polynomial")

@@ -15,8 +15,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from agent.clock import Clock, RealClock
-from drivers.interfaces import DeviceContext, DeviceError, Frame, Intrinsics
+from agent.kernel.clock import Clock, RealClock
+from agent.kernel.interfaces import DeviceContext, DeviceError, Frame, Intrinsics
 
 MONO_SIZE = (640, 400)  # per-eye resolution fed to the stereo matcher (OV9282: 1280x800 binned)
 QUEUE_SIZE = 4

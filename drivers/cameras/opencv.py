@@ -16,9 +16,9 @@ from typing import Any, Callable
 import cv2
 import numpy as np
 
-from agent.clock import Clock, RealClock
+from agent.kernel.clock import Clock, RealClock
 from drivers.cameras.calibration import load_calibration
-from drivers.interfaces import DeviceContext, DeviceError, Frame, Intrinsics
+from agent.kernel.interfaces import DeviceContext, DeviceError, Frame, Intrinsics
 
 RECONNECT_RETRY_S = 0.1
 

@@ -33,7 +33,7 @@ import numpy as np
 from agent.config import DEFAULT_WORLD, PerceptionConfig
 from agent.perception.depth import FrameDepth
 from agent.perception.pipeline import Perception, PoiSpec
-from drivers.interfaces import Frame, Intrinsics
+from agent.kernel.interfaces import Frame, Intrinsics
 
 TARGET_MS = 200.0
 INTRINSICS = Intrinsics.from_fov(640, 480, math.radians(70))

@@ -250,7 +250,7 @@ def test_small_run_report_matches_metrics_recomputed_from_its_pairs(small_run):
 
 def test_small_run_pairs_are_in_the_test_set(small_run):
     """Every sampled POI is partly visible from the start camera (base pose + mount, computed here)."""
-    from drivers.interfaces import Intrinsics
+    from agent.kernel.interfaces import Intrinsics
     from mocks.renderer import Renderer
 
     report, _ = small_run

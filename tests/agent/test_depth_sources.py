@@ -13,7 +13,7 @@ from onnx import TensorProto, helper
 from agent.config import MonocularDepthConfig
 from agent.perception.depth import FrameDepth, OnnxMonocularDepth, OnnxNormals
 from agent.perception.models import ModelError
-from drivers.interfaces import Frame, Intrinsics
+from agent.kernel.interfaces import Frame, Intrinsics
 
 INTR = Intrinsics.from_fov(64, 48, math.radians(60))
 

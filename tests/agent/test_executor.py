@@ -10,11 +10,11 @@ from types import SimpleNamespace
 
 import pytest
 
-from agent.clock import SimClock
+from agent.kernel.clock import SimClock
 from agent.config import DEFAULT_ROBOT_CONFIG, load_robot_config
 from mocks.mock_base_config import SimBaseConfig
 from agent.executor import ExecutionFault, Executor
-from drivers.interfaces import DeviceError
+from agent.kernel.interfaces import DeviceError
 from mocks.mock_base import MockBase
 
 CFG = load_robot_config(DEFAULT_ROBOT_CONFIG)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from agent.perception.facade import FacadeError, facade_points, fit_facade_normal, normal_from_estimate
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 
 INTR = Intrinsics.from_fov(640, 480, math.radians(70))
 

@@ -9,9 +9,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from mocks.mock_base_config import MockBaseConfig
-from agent.geometry import wrap_angle
-from agent.kinematics import DiffDrive, Odometry, integrate_arc
-from drivers.interfaces import WheelState
+from agent.kernel.poses import integrate_arc, wrap_angle
+from agent.kernel.wheel_base import DiffDrive
+from agent.kinematics import Odometry
+from agent.kernel.interfaces import WheelState
 from tests.analytic import circle_pose
 
 R, L = 0.05, 0.30          # wheel radius, separation

@@ -12,7 +12,7 @@ import argparse
 import statistics
 import time
 
-from agent.clock import RealClock
+from agent.kernel.clock import RealClock
 from drivers.bases.dynamixel import DynamixelBase
 from drivers.bases.dynamixel_table import BAUD_RATE_CODES
 from mocks.dynamixel_bus import DynamixelBusEmulator

@@ -23,12 +23,12 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from agent.clock import RealClock
+from agent.kernel.clock import RealClock
 from agent.config import CREATE2_MAX_RATE_HZ, RobotConfig
 from agent.executor import ExecutionFault, ExecutionReport, Executor
 from drivers.bases.create2 import Create2Base
 from drivers.bases.dynamixel import DynamixelBase
-from drivers.interfaces import WheelState
+from agent.kernel.interfaces import WheelState
 from mocks.create2_oi import Create2Emulator
 from mocks.dynamixel_bus import DynamixelBusEmulator
 from tests.drivers.test_executor_on_buses import COMMAND, DXL_BAUD_CODE_1M, robot_config

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from agent.clock import RealClock, SimClock
+from agent.kernel.clock import RealClock, SimClock
 from agent.config import load_robot_config
 from drivers.bases.create2 import Create2Base, Packet, StreamParser, probe, unwrap_delta
-from drivers.interfaces import DeviceError, HazardStop
+from agent.kernel.interfaces import DeviceError, HazardStop
 from mocks.create2_oi import Create2Emulator, WheelCommand
 
 REPO = Path(__file__).resolve().parents[2]

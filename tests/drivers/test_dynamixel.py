@@ -6,10 +6,10 @@ import math
 
 import pytest
 
-from agent.clock import SimClock
+from agent.kernel.clock import SimClock
 from drivers.bases.dynamixel_config import DynamixelBaseConfig
 from drivers.bases.dynamixel import DynamixelBase, probe
-from drivers.interfaces import DeviceError
+from agent.kernel.interfaces import DeviceError
 from mocks.dynamixel_bus import DynamixelBusEmulator
 
 # Independent of the driver's constants: the e-manual's units.

@@ -22,7 +22,7 @@ from typing import Callable
 import pytest
 import yaml
 
-from agent.clock import Clock, RealClock, SimClock
+from agent.kernel.clock import Clock, RealClock, SimClock
 from agent.config import RobotConfig, load_robot_config
 from agent.executor import ExecutionFault, Executor
 from drivers.bases.create2 import Create2Base

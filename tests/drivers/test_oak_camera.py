@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from agent.clock import SimClock
+from agent.kernel.clock import SimClock
 from agent.config import CameraConfig
 from drivers.cameras.oak import (OakCamera, OakStreams, TimestampPairing, color_to_bgr, depth_to_metres,
                                  intrinsics_from_calibration)
-from drivers.interfaces import DeviceError, Intrinsics
+from agent.kernel.interfaces import DeviceError, Intrinsics
 
 dai = pytest.importorskip("depthai")
 

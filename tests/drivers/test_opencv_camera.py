@@ -10,12 +10,12 @@ import cv2
 import numpy as np
 import pytest
 
-from agent.clock import SimClock
+from agent.kernel.clock import SimClock
 from agent.config import CameraConfig
-from agent.validation import ConfigError
+from agent.kernel.validation import ConfigError
 from drivers.cameras.calibration import load_calibration
 from drivers.cameras.opencv import OpenCVCamera
-from drivers.interfaces import DeviceError, Intrinsics
+from agent.kernel.interfaces import DeviceError, Intrinsics
 
 W, H = 64, 48
 SMALL = Intrinsics(W, H, 60.0, 60.0, 31.5, 23.5)

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from agent.config import DEFAULT_WORLD
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 from mocks.renderer import Renderer
 from mocks.world import load_world
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 from dynamixel_sdk import PacketHandler, PortHandler
 
-from agent.clock import SimClock
+from agent.kernel.clock import SimClock
 from mocks.dynamixel_bus import DynamixelBusEmulator
 
 FACTORY_BAUD = 57600  # e-manual, Baud Rate(8): 1 (default) = 57,600 bps

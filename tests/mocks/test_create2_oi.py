@@ -12,7 +12,7 @@ import os
 import pytest
 import serial
 
-from agent.clock import SimClock
+from agent.kernel.clock import SimClock
 from mocks.create2_oi import Create2Emulator, WheelCommand
 
 START, SAFE, STOP, RESET, CLEAN = 128, 131, 173, 7, 135

@@ -12,7 +12,7 @@ import math
 import pytest
 import serial
 
-from agent.clock import SimClock
+from agent.kernel.clock import SimClock
 from mocks.create2_oi import Create2Emulator, WheelCommand
 
 START, RESET, STOP, BAUD, SAFE, FULL, POWER, SPOT, CLEAN, MAX, SEEK_DOCK = 128, 7, 173, 129, 131, 132, 133, 134, \

@@ -6,9 +6,9 @@ import math
 
 import pytest
 
-from agent.clock import SimClock
+from agent.kernel.clock import SimClock
 from mocks.mock_base_config import MockBaseConfig, SimBaseConfig
-from drivers.interfaces import DeviceError
+from agent.kernel.interfaces import DeviceError
 from mocks.mock_base import MockBase
 from tests.analytic import circle_pose
 

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from agent.clock import SimClock
-from agent.config import DEFAULT_WORLD, Mount
-from drivers.interfaces import DeviceError, Intrinsics
+from agent.kernel.clock import SimClock
+from agent.config import DEFAULT_WORLD
+from agent.kernel.camera_config import Mount
+from agent.kernel.interfaces import DeviceError, Intrinsics
 from mocks.mock_camera import MockCamera, MockStereoCamera
 from mocks.renderer import Renderer
 from mocks.world import load_world

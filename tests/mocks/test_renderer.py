@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 import yaml
 
-from agent.config import DEFAULT_WORLD, Mount
-from agent.validation import build
-from drivers.interfaces import Intrinsics
+from agent.config import DEFAULT_WORLD
+from agent.kernel.camera_config import Mount
+from agent.kernel.validation import build
+from agent.kernel.interfaces import Intrinsics
 from mocks import textures
 from mocks.map_view import MapView
 from mocks.renderer import Renderer

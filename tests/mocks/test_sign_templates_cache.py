@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 from mocks import sign_templates as st
 from mocks.renderer import Renderer
 from mocks.world import load_world

@@ -7,9 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from agent.config import DepthConfig, MonocularDepthConfig, SimDepthErrorConfig
-from drivers.interfaces import Frame, Intrinsics
-from mocks.sim_perception import SimMonocularDepth, SimNormalNet, smooth_gaussian_field
+from agent.kernel.interfaces import Frame, Intrinsics
+from mocks.sim_perception import SimDepthErrorConfig, SimMonocularDepth, SimNormalNet, smooth_gaussian_field
 
 H, W = 120, 160
 INTR = Intrinsics.from_fov(W, H, math.radians(70))
@@ -112,9 +111,8 @@ def test_depth_without_true_depth_is_refused():
 
 
 def test_depth_from_config_reads_the_error_model():
-    cfg = DepthConfig(monocular=MonocularDepthConfig(scale_m=12.0),
-                      sim_error=SimDepthErrorConfig(scale_sigma=0.2, spatial_sigma=0.05, spatial_scale_px=30.0))
-    net = SimMonocularDepth.from_config(cfg, seed=4)
+    err = SimDepthErrorConfig(scale_sigma=0.2, spatial_sigma=0.05, spatial_scale_px=30.0)
+    net = SimMonocularDepth.from_config(err, scale_m=12.0, seed=4)
     assert (net.scale_sigma, net.spatial_sigma, net.spatial_scale_px, net.scale_m, net.seed) == (0.2, 0.05, 30.0,
                                                                                                  12.0, 4)
     assert net.name == "monocular"
@@ -173,6 +171,5 @@ def test_normals_are_reproducible_per_seed_and_fresh_per_frame():
 def test_normals_without_true_normals_are_refused_and_config_is_read():
     with pytest.raises(ValueError, match="normals"):
         SimNormalNet().normals(frame(depth=constant_depth(2.0)))
-    net = SimNormalNet.from_config(DepthConfig(sim_error=SimDepthErrorConfig(normal_sigma_deg=7.0,
-                                                                             spatial_scale_px=50.0)), seed=9)
+    net = SimNormalNet.from_config(SimDepthErrorConfig(normal_sigma_deg=7.0, spatial_scale_px=50.0), seed=9)
     assert (net.sigma_deg, net.spatial_scale_px, net.seed, net.name) == (7.0, 50.0, 9, "sim")

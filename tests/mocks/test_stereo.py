@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from drivers.interfaces import Intrinsics
+from agent.kernel.interfaces import Intrinsics
 from mocks.stereo import StereoMatcher
 from tests.mocks.bench_stereo import band_stats, rendered_frames, sky_hole_share
 

@@ -11,7 +11,7 @@ import pytest
 import yaml
 
 from agent.config import DEFAULT_WORLD
-from agent.validation import ConfigError
+from agent.kernel.validation import ConfigError
 from mocks.world import load_world, optimal_viewpoint
 
 PAPER_POIS = ["Frangcors Fancy", "CU", "Hugh Gimbap", "Lotteria", "Paris Baguette", "Cafe Pascucci", "Lotte Tour"]
