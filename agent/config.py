@@ -1,74 +1,28 @@
-"""Robot configs: `configs/robots/*.yaml` -> typed, frozen, validated objects.
+"""The brain's view of a robot config: the sections the agent, planner, perception and executor read.
 
-Angles in the YAML are degrees (a person writes them); the objects expose radians where code uses them.
-Relative paths (templates, calibration files, models) are resolved against the config file's folder.
+A robot config file is this with each device's own section (`camera:`, `base:`) and the simulator's error model;
+`agent.app.robot_config` loads and checks files. Angles in the YAML are degrees (a person writes them); the objects
+expose radians where code uses them. Relative paths (templates, calibration files, models) are resolved against the
+config file's folder.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Literal
 
-from agent.devices import BASE_DRIVERS
-from agent.kernel.camera_config import Mount
-from mocks.sim_perception import SimDepthErrorConfig
-from agent.kernel.validation import ConfigError, Tagged, build, read_yaml, spec
+from agent.geometry import Method
+from agent.kernel.camera_config import CameraConfig
+from agent.kernel.validation import section, spec
+from agent.kernel.wheel_base import WheelBaseConfig
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-ROBOT_CONFIG_DIR = REPO_ROOT / "configs" / "robots"
-WORLD_DIR = REPO_ROOT / "configs" / "worlds"
-DEFAULT_ROBOT_CONFIG = ROBOT_CONFIG_DIR / "sim.yaml"
-DEFAULT_WORLD = WORLD_DIR / "kwanjeong_sim.yaml"
-
-
-
-def display_path(path: Path) -> str:
-    """A path as a user would type it: relative to the working directory when it lies below it."""
-    try:
-        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
-
-
-CREATE2_MAX_RATE_HZ = 66.0  # the Open Interface streams sensor packets every 15 ms
 DepthSource = Literal["monocular", "stereo", "sim"]
-PlanMethod = Literal["exact", "paper"]
+PlanMethod = Method
 
 
-@dataclass(frozen=True)
-class CameraConfig:
-    driver: Literal["sim", "opencv", "oak"]
-    width: int = spec(ge=16, le=8192)
-    height: int = spec(ge=16, le=8192)
-    # Either the pinhole intrinsics, a calibration file (OpenCV / ROS camera_info YAML), or, for the simulator and
-    # the OAK (which reads its own calibration), a horizontal field of view.
-    fx: float | None = spec(None, gt=0)
-    fy: float | None = spec(None, gt=0)
-    cx: float | None = spec(None, ge=0)
-    cy: float | None = spec(None, ge=0)
-    hfov_deg: float | None = spec(None, gt=10, lt=170)
-    calibration_file: str | None = None
-    device: str | int = 0
-    fps: float = spec(30.0, gt=0, le=240)
-    stereo_baseline_m: float = spec(0.075, gt=0, le=1.0)
-    mount: Mount = field(default_factory=Mount)
-
-    def __post_init__(self) -> None:
-        given = [v is not None for v in (self.fx, self.fy, self.cx, self.cy)]
-        if any(given) and not all(given):
-            raise ValueError("give all of fx, fy, cx, cy, or none of them")
-        sources = [name for name, present in (("fx, fy, cx, cy", all(given)), ("calibration_file",
-                   bool(self.calibration_file)), ("hfov_deg", self.hfov_deg is not None)) if present]
-        if self.driver == "oak" and sources:
-            raise ValueError(f"the OAK reads its intrinsics from the device's calibration: remove {sources[0]}")
-        if self.driver != "oak" and len(sources) != 1:
-            raise ValueError("give the camera's intrinsics one way: fx, fy, cx, cy, or calibration_file, or "
-                             "hfov_deg" + (f" (found {' and '.join(sources)})" if sources else ""))
-
-
-@dataclass(frozen=True)
+@section
 class MonocularDepthConfig:
     """A monocular depth network and how to read its output."""
 
@@ -91,19 +45,13 @@ class MonocularDepthConfig:
             raise ValueError(f"depth.monocular.input_std must be > 0 per channel, got {list(self.input_std)}")
 
 
-@dataclass(frozen=True)
+@section
 class DepthConfig:
     source: DepthSource = "sim"
     monocular: MonocularDepthConfig = field(default_factory=MonocularDepthConfig)
-    sim_error: SimDepthErrorConfig = field(default_factory=SimDepthErrorConfig)
 
 
-# The base section is the driver's own: `driver` picks which keys it has (each class sits beside its driver,
-# registered in agent/devices.py).
-BaseConfig = Annotated[Union[tuple(d.config for d in BASE_DRIVERS.values())], Tagged("driver")]
-
-
-@dataclass(frozen=True)
+@section
 class ExecutorConfig:
     rate_hz: float = spec(50.0, ge=1, le=1000)
     position_tolerance_m: float = spec(0.02, gt=0, le=1)
@@ -122,14 +70,14 @@ class ExecutorConfig:
         return math.radians(self.heading_tolerance_deg)
 
 
-@dataclass(frozen=True)
+@section
 class PlannerConfig:
     method: PlanMethod = "exact"
     optimal_ratio: float = spec(0.10, gt=0, lt=1, doc="the sign's optimal share of the image height")
     center_tolerance_deg: float = spec(2.0, ge=0, le=45, doc="below this the POI counts as 'in center'")
 
 
-@dataclass(frozen=True)
+@section
 class AgentConfig:
     search_step_deg: float = spec(30.0, gt=0, le=180)
     max_replans: int = spec(2, ge=0, le=20)
@@ -157,7 +105,7 @@ class AgentConfig:
                                                  doc="... and a normal saying the sign was read more obliquely")
 
 
-@dataclass(frozen=True)
+@section
 class PerceptionConfig:
     detection_scales: tuple[float, ...] = (1.0, 2.0)
     # refine: the smallest scale sees the whole frame, larger ones only where it saw text it could not resolve
@@ -178,14 +126,14 @@ class PerceptionConfig:
             raise ValueError("perception.detection_scales must be a non-empty list of numbers in (0, 4]")
 
 
-@dataclass(frozen=True)
+@section
 class MapPose:
     x_m: float
     y_m: float
     yaw_deg: float = spec(ge=-360, le=360)
 
 
-@dataclass(frozen=True)
+@section
 class PoiConfig:
     name: str
     text: str
@@ -194,29 +142,27 @@ class PoiConfig:
     map_pose: MapPose | None = None
 
 
-@dataclass(frozen=True)
+@section
 class RobotConfig:
+    """A robot. `camera` and `base` are each device's own section; `source` is the file it was read from, set by
+    the loader (relative paths resolve against its folder)."""
+
     name: str
     camera: CameraConfig
-    base: BaseConfig
+    base: WheelBaseConfig
     depth: DepthConfig = field(default_factory=DepthConfig)
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     pois: tuple[PoiConfig, ...] = ()
-    source: str = field(default="<memory>", init=False, compare=False)
+    source: str = field(default="<memory>", compare=False)
 
     def __post_init__(self) -> None:
         names = [p.name for p in self.pois]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
             raise ValueError(f"pois: duplicate POI name(s) {', '.join(dupes)}")
-        if self.base.driver == "create2" and self.executor.rate_hz > CREATE2_MAX_RATE_HZ:
-            raise ValueError(f"executor.rate_hz {self.executor.rate_hz:g} is faster than the Create 2 streams its "
-                             f"sensors (every 15 ms): use at most {CREATE2_MAX_RATE_HZ:g}")
-        if self.depth.source == "stereo" and self.camera.driver == "opencv":
-            raise ValueError("depth.source 'stereo' needs a stereo camera (camera.driver 'oak' or 'sim')")
 
     def resolve(self, relative: str) -> Path:
         """A path from the config, relative to the config file's folder."""
@@ -224,7 +170,7 @@ class RobotConfig:
         return p if p.is_absolute() else Path(self.source).resolve().parent / p
 
     def with_overrides(self, *, depth_source: DepthSource | None = None, method: PlanMethod | None = None,
-                       base: "BaseConfig | None" = None) -> "RobotConfig":
+                       base: WheelBaseConfig | None = None) -> "RobotConfig":
         """The same robot with the depth source, planning method or base section swapped (nothing else)."""
         cfg = self
         if base is not None:
@@ -233,26 +179,4 @@ class RobotConfig:
             cfg = replace(cfg, depth=replace(cfg.depth, source=depth_source))
         if method is not None:
             cfg = replace(cfg, planner=replace(cfg.planner, method=method))
-        object.__setattr__(cfg, "source", self.source)
         return cfg
-
-
-def load_robot_config(path: str | Path) -> RobotConfig:
-    """Load and validate one robot config. Raises ConfigError with a message naming file, key and value."""
-    path = Path(path)
-    data = read_yaml(path)
-    cfg = build(RobotConfig, data, str(path))
-    object.__setattr__(cfg, "source", str(path))
-    if cfg.camera.calibration_file and not cfg.resolve(cfg.camera.calibration_file).is_file():
-        raise ConfigError(str(path), "camera.calibration_file", cfg.camera.calibration_file,
-                          f"file not found (looked at {cfg.resolve(cfg.camera.calibration_file)})")
-    for i, poi in enumerate(cfg.pois):
-        for j, t in enumerate(poi.templates):
-            if not cfg.resolve(t).is_file():
-                raise ConfigError(str(path), f"pois[{i}].templates[{j}]", t,
-                                  f"template image not found (looked at {cfg.resolve(t)})")
-    return cfg
-
-
-__all__ = ["BaseConfig", "ConfigError", "RobotConfig",
-           "load_robot_config", "DEFAULT_ROBOT_CONFIG", "DEFAULT_WORLD"]

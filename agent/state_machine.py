@@ -23,7 +23,7 @@ from agent.kernel.poses import compose, wrap_angle
 from agent.perception.matching import PoiMatch
 from agent.perception.pipeline import Perception, PoiSpec, Sighting
 from agent.perception.text_normalize import text_similarity
-from agent.run_log import RunLog
+from agent.kernel.run_log import RunLog
 from agent.kernel.interfaces import Camera, DifferentialBase, Frame
 
 

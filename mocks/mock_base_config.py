@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import Literal
 
-from agent.kernel.validation import spec
+from agent.kernel.validation import section, spec
 from agent.kernel.wheel_base import WheelBaseConfig
 
 
-@dataclass(frozen=True)
+@section
 class SimBaseConfig:
     """Imperfections of the simulated base, so odometry drifts from the true pose as on a real robot."""
 
@@ -18,7 +18,7 @@ class SimBaseConfig:
     motor_time_constant_s: float = spec(0.05, ge=0, le=2)
 
 
-@dataclass(frozen=True, kw_only=True)
+@section(kw_only=True)
 class MockBaseConfig(WheelBaseConfig):
     driver: Literal["sim"]
     ticks_per_rev: float = spec(4096.0, gt=0, le=1e7, doc="simulated encoder resolution")

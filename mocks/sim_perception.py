@@ -35,13 +35,12 @@ same sequence of frames gives the same numbers, and every frame gets fresh error
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from agent.kernel.interfaces import Frame
-from agent.kernel.validation import spec
+from agent.kernel.validation import section, spec
 
 # Share of the normal error variance that is one offset per image (the rest varies smoothly across the image).
 NORMAL_IMAGE_VARIANCE_SHARE = 0.5
@@ -52,7 +51,7 @@ FIELD_SAMPLES_PER_CORRELATION = 8
 UNIT_TOLERANCE = 1e-3
 
 
-@dataclass(frozen=True)
+@section
 class SimDepthErrorConfig:
     """The robot config's `depth.sim_error` section: the error model above, for the simulated depth and normals."""
 

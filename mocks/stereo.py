@@ -6,7 +6,7 @@ sub-pixel fit is biased toward whole pixels, so on textured windows its disparit
 the image intensities (windowed least squares of left(x) - right(x - d)); on the rendered street that halves the
 error on signs at 4-10 m (to about 1.3-2 %) for ~12 ms, where matching a horizontally stretched pair cost 3x the
 time for less. Matches that fail SGBM's uniqueness, left-right or speckle checks, or lie in a window without
-texture (the sky, blank walls), are holes: their depth is inf, never 0. Figures: `python -m tests.mocks.bench_stereo`.
+texture (the sky, blank walls), are holes: their depth is inf, never 0. Figures: `python -m agent.app.eval.measure_stereo`.
 """
 
 from __future__ import annotations

@@ -16,7 +16,9 @@ from typing import Literal
 
 import numpy as np
 
-from agent.kernel.validation import ConfigError, build, read_yaml, spec
+from agent.kernel.config_error import ConfigError
+
+from agent.kernel.validation import build, read_yaml, section, spec
 
 FacadeTexture = Literal["brick", "plaster", "glass"]
 GroundTexture = Literal["asphalt", "pavers"]
@@ -35,7 +37,7 @@ def _check_colour(name: str, value: Colour | None) -> None:
         raise ValueError(f"{name} = {list(value)}: expected three integers 0..255 (blue, green, red)")
 
 
-@dataclass(frozen=True)
+@section
 class Facade:
     """A vertical wall from `start` to `end` (top view), `height_m` tall, outward normal to the right."""
 
@@ -68,7 +70,7 @@ class Facade:
         return np.array([d[1], -d[0]])
 
 
-@dataclass(frozen=True)
+@section
 class SignSpec:
     """A sign as written in the world file: a rectangle on a facade, with text."""
 
@@ -133,7 +135,7 @@ class Sign:
         return np.array([[*left, top], [*right, top], [*right, bottom], [*left, bottom]])
 
 
-@dataclass(frozen=True)
+@section
 class Occluder:
     """A vertical cylinder (`radius_m`) or box (`length_m` x `width_m`, turned by `yaw_deg`) between z_min and z_max.
 
@@ -196,7 +198,7 @@ class Occluder:
         return _inside_polygon(self.box_corners(), x, y)
 
 
-@dataclass(frozen=True)
+@section
 class GroundZone:
     """An axis-aligned rectangle of the ground with its own texture (e.g. a paved sidewalk)."""
 
@@ -211,13 +213,13 @@ class GroundZone:
             raise ValueError("ground zone: x_max_m / y_max_m must be larger than x_min_m / y_min_m")
 
 
-@dataclass(frozen=True)
+@section
 class Ground:
     texture: GroundTexture = "asphalt"
     zones: tuple[GroundZone, ...] = ()
 
 
-@dataclass(frozen=True)
+@section
 class Lighting:
     """A sun baked into the textures: facades facing it are brighter."""
 
@@ -231,7 +233,7 @@ class Lighting:
         return np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
 
 
-@dataclass(frozen=True)
+@section
 class Sky:
     horizon_bgr: Colour = (236, 222, 208)
     zenith_bgr: Colour = (205, 150, 95)
@@ -241,7 +243,7 @@ class Sky:
         _check_colour("zenith_bgr", self.zenith_bgr)
 
 
-@dataclass(frozen=True)
+@section
 class StartGrid:
     """The grid of start nodes (the dataset's capture points) and the headings captured at each."""
 
@@ -263,7 +265,7 @@ class StartGrid:
         return [math.radians(self.first_heading_deg + i * self.heading_step_deg) for i in range(self.heading_count)]
 
 
-@dataclass(frozen=True)
+@section
 class World:
     """The whole street. Build it with `load_world`; cross-references and geometry are checked on construction."""
 

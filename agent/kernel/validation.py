@@ -1,108 +1,101 @@
-"""YAML -> typed, frozen dataclasses, with one clear message per mistake.
+"""YAML -> typed, frozen, validated config sections, with one line per mistake and every mistake at once.
 
-The schema is the dataclass itself: field types say what is expected, `spec(...)` metadata adds ranges and units.
-Every error names the file, the key path, the value and what was expected, so a person can fix it in one go.
-Used for robot configs and world files alike.
+A section is a dataclass declared with `@section`: field types say what is expected, `spec(...)` adds ranges and a
+description. Validation is pydantic's (strict: nothing is coerced, a string is never read as a number), so a section
+also has a JSON Schema (`schema_of`). Every error names the file, the key path, the value and what was expected, so
+a person can fix a file in one go. Used for robot configs and world files alike.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
+import functools
+import json
 import types
 import typing
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
-import yaml
+import pydantic
+import pydantic.dataclasses
 
+from agent.kernel.config_error import MISSING, ConfigError, shown
+from agent.kernel.yaml_input import load_yaml
 
-class ConfigError(ValueError):
-    """Bad input in a config or world file. `str()` is the whole message for a person."""
+# The key that picks a section's class wherever sections are alternatives (a base's or a camera's `driver`).
+TAG_KEY = "driver"
 
-    def __init__(self, source: str, key: str, value: Any, expected: str) -> None:
-        self.source, self.key, self.value, self.expected = source, key, value, expected
-        where = f"{source}: {key}" if key else source
-        shown = "" if value is MISSING else f" = {value!r}"
-        super().__init__(f"{where}{shown}: {expected}")
-
-
-class _Missing:
-    """Marks a key that is absent (as opposed to present with the value None)."""
-
-    def __repr__(self) -> str:
-        return "<missing>"
+_SECTION = pydantic.ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, str_min_length=1,
+                               revalidate_instances="never")
 
 
-MISSING = _Missing()
-
-
-@dataclasses.dataclass(frozen=True)
-class Tagged:
-    """`Annotated[A | B | C, Tagged("driver")]`: a mapping whose `driver` value picks which dataclass it is, so a
-    key that belongs to another choice is an unknown key. Each choice declares the tag as a `Literal` field."""
-
-    key: str
+def section(cls: type | None = None, *, kw_only: bool = False):
+    """Declares a frozen config section: `@section class X: ...` (or `@section(kw_only=True)`, for a section
+    that extends another with keys that have no default)."""
+    def wrap(c: type) -> type:
+        return pydantic.dataclasses.dataclass(c, frozen=True, kw_only=kw_only, config=_SECTION)
+    return wrap(cls) if cls is not None else wrap
 
 
 def spec(default: Any = dataclasses.MISSING, *, ge: float | None = None, gt: float | None = None,
          le: float | None = None, lt: float | None = None, doc: str = "") -> Any:
-    """A dataclass field with numeric bounds checked on load (ge/gt/le/lt) and a short description."""
-    meta = {"ge": ge, "gt": gt, "le": le, "lt": lt, "doc": doc}
+    """A section field with numeric bounds (ge/gt/le/lt) and a short description."""
     if isinstance(default, (list, dict, set)):
-        raise TypeError("use a tuple or a frozen dataclass as a default")
-    return dataclasses.field(default=default, metadata=meta)
+        raise TypeError("use a tuple or a section as a default")
+    value = pydantic.fields.PydanticUndefined if default is dataclasses.MISSING else default
+    return pydantic.Field(value, ge=ge, gt=gt, le=le, lt=lt, description=doc or None)
+
+
+def choice_of(*classes: type) -> Any:
+    """The type of a key whose `driver` picks one of `classes` (each declares `driver` as a Literal): a key that
+    belongs to another choice is then an unknown key."""
+    return typing.Annotated[typing.Union[classes], pydantic.Field(discriminator=TAG_KEY)]
 
 
 def read_yaml(path: str | Path) -> Any:
-    """Read a YAML file with `safe_load`; missing file and syntax errors become ConfigError."""
-    path = Path(path)
+    """Read a YAML file with the hardened safe loader; every problem with the file becomes a ConfigError."""
+    return load_yaml(path)
+
+
+@functools.lru_cache(maxsize=None)
+def _adapter(cls: Any) -> pydantic.TypeAdapter:
+    return pydantic.TypeAdapter(cls)
+
+
+def schema_of(cls: Any) -> dict[str, Any]:
+    """The JSON Schema of a section (for editors: `gope config schema`)."""
+    return _adapter(cls).json_schema()
+
+
+def build(cls: Any, data: Any, source: str) -> Any:
+    """Turn plain YAML data into an instance of section `cls`; raises one ConfigError listing every problem."""
+    problems = _plain_problems(data, source, "")
+    if problems:
+        raise ConfigError.of(problems)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(str(path), "", MISSING, "file not found") from None
-    except OSError as exc:
-        raise ConfigError(str(path), "", MISSING, f"cannot be read ({exc.strerror})") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "somewhere"
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise ConfigError(str(path), "", MISSING, f"is not valid YAML ({problem} at {where})") from None
+        # JSON mode: strict typing that still reads YAML lists as tuples and mappings as sections.
+        return _adapter(cls).validate_json(json.dumps(data))
+    except pydantic.ValidationError as exc:
+        raise ConfigError.of([_problem(cls, data, source, e) for e in exc.errors()]) from None
 
 
-def build(cls: type, data: Any, source: str, key: str = "") -> Any:
-    """Turn plain YAML data into an instance of dataclass `cls`, validating as it goes."""
-    return _convert(cls, data, source, key)
-
-
-def _describe(tp: Any) -> str:
-    origin = typing.get_origin(tp)
-    if origin is typing.Annotated:
-        return _describe(typing.get_args(tp)[0])
-    if tp is float:
-        return "a number"
-    if tp is int:
-        return "a whole number"
-    if tp is bool:
-        return "true or false"
-    if tp is str:
-        return "a string"
-    if origin is Literal:
-        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(tp) if a is not type(None)]
-        return " or ".join(_describe(a) for a in args) + " (or null)"
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return f"a list of {_describe(args[0])}s"
-        return f"a list of {len(args)} items ({', '.join(_describe(a) for a in args)})"
-    if dataclasses.is_dataclass(tp):
-        return f"a mapping with keys {', '.join(f.name for f in dataclasses.fields(tp))}"
-    return getattr(tp, "__name__", str(tp))
+def _plain_problems(value: Any, source: str, key: str) -> list[ConfigError]:
+    """What JSON cannot carry (non-string keys, dates, binary), named before validation would misread it."""
+    if isinstance(value, dict):
+        out = []
+        for k, v in value.items():
+            if not isinstance(k, str):
+                out.append(ConfigError(source, _join(key, str(k)), MISSING, f"a key must be a name, not {shown(k)}"))
+            else:
+                out.extend(_plain_problems(v, source, _join(key, k)))
+        return out
+    if isinstance(value, list):
+        return [p for i, v in enumerate(value) for p in _plain_problems(v, source, _join(key, i))]
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return []
+    return [ConfigError(source, key, value, f"expected a number, a string, a list or a mapping, "
+                                            f"not a {type(value).__name__}")]
 
 
 def _join(key: str, name: str | int) -> str:
@@ -111,123 +104,118 @@ def _join(key: str, name: str | int) -> str:
     return f"{key}.{name}" if key else name
 
 
-def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
-    origin = typing.get_origin(tp)
-    if origin is typing.Annotated:
-        inner, *extras = typing.get_args(tp)
-        tag = next((e for e in extras if isinstance(e, Tagged)), None)
-        return _convert_tagged(inner, tag.key, value, source, key) if tag else _convert(inner, value, source, key)
-    if dataclasses.is_dataclass(tp):
-        return _convert_dataclass(tp, value, source, key)
-    if origin in (typing.Union, types.UnionType):
-        args = typing.get_args(tp)
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arg in (a for a in args if a is not type(None)):
-            try:
-                return _convert(arg, value, source, key)
-            except ConfigError as exc:
-                errors.append(exc)
-        if len(errors) == 1:
-            raise errors[0]
-        raise ConfigError(source, key, value, f"expected {_describe(tp)}")
-    if origin is Literal:
-        choices = typing.get_args(tp)
-        if value in choices:
-            return value
-        near = difflib.get_close_matches(str(value), [str(c) for c in choices], n=1)
-        hint = f" (did you mean {near[0]!r}?)" if near else ""
-        raise ConfigError(source, key, value, f"expected {_describe(tp)}{hint}")
-    if origin is tuple:
-        args = typing.get_args(tp)
-        if not isinstance(value, (list, tuple)):
-            raise ConfigError(source, key, value, f"expected {_describe(tp)}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_convert(args[0], v, source, _join(key, i)) for i, v in enumerate(value))
-        if len(value) != len(args):
-            raise ConfigError(source, key, value, f"expected {_describe(tp)}, got {len(value)} items")
-        return tuple(_convert(a, v, source, _join(key, i)) for i, (a, v) in enumerate(zip(args, value)))
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise ConfigError(source, key, value, "expected true or false")
-    if tp is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        raise ConfigError(source, key, value, "expected a whole number")
-    if tp is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            if not math.isfinite(value):
-                raise ConfigError(source, key, value, "expected a finite number")
-            return float(value)
-        raise ConfigError(source, key, value, "expected a number")
-    if tp is str:
-        if isinstance(value, str) and value.strip():
-            return value
-        raise ConfigError(source, key, value, "expected a non-empty string")
-    raise TypeError(f"unsupported schema type {tp!r} at {key}")  # a bug in a schema, not in the user's file
+def _walk(cls: Any, data: Any, loc: tuple, missing_key: bool) -> tuple[str, Any, Any]:
+    """The key path of a pydantic error location in the user's terms, the value there, and the section class
+    that holds the last key. pydantic adds the chosen tag and union member names to locations: those are not
+    keys of the file and are skipped."""
+    key, node, owner = "", data, cls
+    for i, part in enumerate(loc):
+        last = i == len(loc) - 1
+        if isinstance(node, dict) and node.get(TAG_KEY) == part and _is_union(owner):
+            owner = _tagged_choice(owner, part)
+        elif isinstance(node, dict) and (part in node or (last and missing_key)):
+            owner = _field_type(owner, part, node)
+            key, node = _join(key, part), node.get(part, MISSING)
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            owner = _item_type(owner)
+            key, node = _join(key, part), node[part]
+    return key, node, owner
 
 
-def _check_bounds(field: dataclasses.Field, value: Any, source: str, key: str) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool):
-        return
-    m = field.metadata
-    checks = [("ge", lambda b: value >= b, "≥"), ("gt", lambda b: value > b, ">"),
-              ("le", lambda b: value <= b, "≤"), ("lt", lambda b: value < b, "<")]
-    for name, ok, sign in checks:
-        bound = m.get(name)
-        if bound is not None and not ok(bound):
-            bounds = [f"{s} {m[n]:g}" for n, _, s in checks if m.get(n) is not None]
-            raise ConfigError(source, key, value, f"out of range: expected a value {' and '.join(bounds)}")
+def _is_union(tp: Any) -> bool:
+    return typing.get_origin(_strip(tp)) in (typing.Union, types.UnionType)
 
 
-def _tag_choices(union: Any, tag: str) -> dict[Any, type]:
-    """Tag value -> the dataclass of a tagged union that declares it."""
-    return {choice: cls for cls in typing.get_args(union)
-            for choice in typing.get_args(typing.get_type_hints(cls)[tag])}
+def _strip(tp: Any) -> Any:
+    """The section class behind Annotated / Optional wrappers, or the type itself."""
+    while typing.get_origin(tp) is typing.Annotated:
+        tp = typing.get_args(tp)[0]
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        members = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(members) == 1:
+            return _strip(members[0])
+    return tp
 
 
-def _convert_tagged(union: Any, tag: str, value: Any, source: str, key: str) -> Any:
-    choices = _tag_choices(union, tag)
-    described = "one of " + ", ".join(repr(c) for c in choices)
-    if not isinstance(value, dict):
-        raise ConfigError(source, key, value, f"expected a mapping with the key {tag!r} ({described})")
-    if tag not in value:
-        raise ConfigError(source, _join(key, tag), MISSING, f"missing key: expected {described}")
-    chosen = value[tag]
-    if not isinstance(chosen, (str, int)) or isinstance(chosen, bool) or chosen not in choices:
-        near = difflib.get_close_matches(str(chosen), [str(c) for c in choices], n=1)
-        hint = f" (did you mean {near[0]!r}?)" if near else ""
-        raise ConfigError(source, _join(key, tag), chosen, f"expected {described}{hint}")
-    return _convert_dataclass(choices[chosen], value, source, key, owner=f"the {chosen} {tag}")
+def _field_type(owner: Any, name: Any, node: dict) -> Any:
+    owner = _strip(owner)
+    if typing.get_origin(owner) in (typing.Union, types.UnionType) and TAG_KEY in node:
+        owner = _tagged_choice(owner, node[TAG_KEY])
+    if dataclasses.is_dataclass(owner):
+        return typing.get_type_hints(owner, include_extras=True).get(name)
+    return None
 
 
-def _convert_dataclass(cls: type, value: Any, source: str, key: str, owner: str = "") -> Any:
-    if not isinstance(value, dict):
-        raise ConfigError(source, key, value, f"expected {_describe(cls)}")
-    hints = typing.get_type_hints(cls, include_extras=True)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    for name in value:
-        if name not in fields:
-            near = difflib.get_close_matches(str(name), list(fields), n=1)
-            hint = f"; did you mean {near[0]!r}?" if near else f"; valid keys: {', '.join(fields)}"
-            what = f"not a key of {owner}" if owner else "unknown key"
-            raise ConfigError(source, _join(key, str(name)), value[name], f"{what}{hint}")
-    kwargs = {}
-    for name, field in fields.items():
-        sub = _join(key, name)
-        if name not in value:
-            if field.default is dataclasses.MISSING and field.default_factory is dataclasses.MISSING:
-                raise ConfigError(source, sub, MISSING, f"missing key: expected {_describe(hints[name])}")
-            continue
-        converted = _convert(hints[name], value[name], source, sub)
-        _check_bounds(field, converted, source, sub)
-        kwargs[name] = converted
-    try:
-        obj = cls(**kwargs)
-    except ConfigError:
-        raise
-    except ValueError as exc:  # cross-field checks in __post_init__
-        raise ConfigError(source, key or "(top level)", MISSING, str(exc)) from None
-    return obj
+def _item_type(owner: Any) -> Any:
+    args = typing.get_args(_strip(owner))
+    return args[0] if args else None
+
+
+def _tag_choices(union: Any) -> dict[Any, type]:
+    """Tag value -> the section class of a `choice_of` union that declares it."""
+    return {tag: cls for cls in typing.get_args(_strip(union)) if dataclasses.is_dataclass(cls)
+            for tag in typing.get_args(typing.get_type_hints(cls).get(TAG_KEY, None))}
+
+
+def _tagged_choice(union: Any, tag: Any) -> Any:
+    return _tag_choices(union).get(tag, union)
+
+
+def _did_you_mean(word: Any, options: list[str], fallback: str = "") -> str:
+    near = difflib.get_close_matches(str(word), options, n=1)
+    return f"; did you mean {near[0]!r}?" if near else fallback
+
+
+_TYPE_WORDS = {"float_type": "a number", "float_parsing": "a number", "int_type": "a whole number",
+               "int_from_float": "a whole number", "int_parsing": "a whole number", "bool_type": "true or false",
+               "string_type": "a string", "tuple_type": "a list", "list_type": "a list",
+               "dataclass_type": "a mapping", "dict_type": "a mapping", "model_type": "a mapping"}
+_BOUND_SIGNS = {"greater_than": ">", "greater_than_equal": "≥", "less_than": "<", "less_than_equal": "≤"}
+
+
+def _problem(cls: Any, data: Any, source: str, error: dict[str, Any]) -> ConfigError:
+    kind, ctx, loc = error["type"], error.get("ctx") or {}, tuple(error["loc"])
+    key, value, owner = _walk(cls, data, loc, missing_key=kind == "missing")
+    if kind == "missing" and isinstance(value, list):  # a fixed-length list one item short
+        return ConfigError(source, key, value, f"expected {len(typing.get_args(_strip(owner)))} items, "
+                                               f"got {len(value)} items")
+    if kind == "missing":
+        return ConfigError(source, key, MISSING, "missing key")
+    if kind in ("unexpected_keyword_argument", "extra_forbidden"):
+        _, parent, parent_type = _walk(cls, data, loc[:-1], missing_key=False)
+        parent_type = _strip(parent_type)
+        names = [f.name for f in dataclasses.fields(parent_type) if f.init] if dataclasses.is_dataclass(parent_type) else []
+        chosen = parent.get(TAG_KEY) if isinstance(parent, dict) and loc[-2:-1] == (parent.get(TAG_KEY),) else None
+        what = f"not a key of the {chosen} {TAG_KEY}" if chosen is not None else "unknown key"
+        return ConfigError(source, key, value, what + _did_you_mean(loc[-1], names, f"; valid keys: {', '.join(names)}"))
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        choices = [str(c) for c in _tag_choices(owner)]
+        described = "one of " + ", ".join(repr(c) for c in choices)
+        tag_key = _join(key, TAG_KEY)
+        if kind == "union_tag_not_found":
+            return ConfigError(source, tag_key, MISSING, f"missing key: expected {described}")
+        return ConfigError(source, tag_key, value.get(TAG_KEY) if isinstance(value, dict) else value,
+                           f"expected {described}" + _did_you_mean(ctx.get("tag"), choices).replace("; did", " (did")
+                           .replace("?", "?)"))
+    if kind == "literal_error":
+        choices = typing.get_args(_strip(owner))
+        hint = _did_you_mean(value, [str(c) for c in choices]).replace("; did", " (did").replace("?", "?)")
+        return ConfigError(source, key, value, f"expected one of {', '.join(repr(c) for c in choices)}{hint}")
+    if kind in _BOUND_SIGNS:
+        bound = next(iter(ctx.values()))
+        return ConfigError(source, key, value, f"out of range: expected a value {_BOUND_SIGNS[kind]} {bound:g}")
+    if kind == "finite_number":
+        return ConfigError(source, key, value, "expected a finite number")
+    if kind in ("too_short", "too_long"):
+        if kind == "too_short" and isinstance(value, str):
+            return ConfigError(source, key, value, "expected a non-empty string")
+        return ConfigError(source, key, value, f"expected {ctx.get('min_length', ctx.get('max_length'))} items, "
+                                               f"got {ctx.get('actual_length')}")
+    if kind == "string_too_short":
+        return ConfigError(source, key, value, "expected a non-empty string")
+    if kind == "value_error":
+        return ConfigError(source, key or "(top level)", MISSING, str(ctx.get("error", error["msg"])))
+    if kind in _TYPE_WORDS:
+        return ConfigError(source, key, value, f"expected {_TYPE_WORDS[kind]}")
+    return ConfigError(source, key, value, error["msg"])
+

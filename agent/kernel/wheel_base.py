@@ -12,12 +12,11 @@ Base frame x forward, y left; yaw CCW-positive; wheel speeds positive when that 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from agent.kernel.validation import spec
+from agent.kernel.validation import section, spec
 
 
-@dataclass(frozen=True, kw_only=True)
+@section(kw_only=True)
 class WheelBaseConfig:
     wheel_radius_m: float = spec(gt=0.005, lt=1.0)
     wheel_separation_m: float = spec(gt=0.02, lt=3.0)

@@ -7,10 +7,9 @@ specification's and may be calibrated.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
-from agent.kernel.validation import spec
+from agent.kernel.validation import section, spec
 from agent.kernel.wheel_base import WheelBaseConfig
 
 # iRobot Create 2 Open Interface Specification (based on the Roomba 600), packets 43/44 "Left/Right Encoder
@@ -23,9 +22,11 @@ MAX_WHEEL_SPEED_MM_S = 500
 # "Serial Port Settings": 115200 baud by default, 19200 after the baud-rate-change button sequence.
 DEFAULT_BAUD = 115200
 Create2Baud = Literal[115200, 19200]
+# Opcode 148 "Stream": a sensor frame every 15 ms, so a control loop faster than this reads a frame twice.
+MAX_RATE_HZ = 66.0
 
 
-@dataclass(frozen=True, kw_only=True)
+@section(kw_only=True)
 class Create2BaseConfig(WheelBaseConfig):
     driver: Literal["create2"]
     port: str = spec(doc="serial device of the Create 2 cable, e.g. /dev/ttyUSB0")

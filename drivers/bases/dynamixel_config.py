@@ -6,10 +6,9 @@ resolution is the servo's (4096 ticks per turn) and not a key.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
-from agent.kernel.validation import spec
+from agent.kernel.validation import section, spec
 from drivers.bases.dynamixel_table import BAUD_RATE_CODES, BUS_WATCHDOG_MAX, BUS_WATCHDOG_UNIT_MS, MAX_ID, MODELS
 from agent.kernel.wheel_base import WheelBaseConfig
 
@@ -19,7 +18,7 @@ DynamixelBaud = Literal[SUPPORTED_BAUDS]  # type: ignore[valid-type]
 DynamixelModel = Literal[tuple(MODELS)]  # type: ignore[valid-type]
 
 
-@dataclass(frozen=True, kw_only=True)
+@section(kw_only=True)
 class DynamixelBaseConfig(WheelBaseConfig):
     driver: Literal["dynamixel"]
     port: str = spec(doc="serial device of the U2D2 / OpenCR, e.g. /dev/ttyUSB0")

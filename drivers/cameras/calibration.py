@@ -19,8 +19,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from agent.kernel.validation import MISSING as MISSING
-from agent.kernel.validation import ConfigError, read_yaml
+from agent.kernel.config_error import MISSING as MISSING
+from agent.kernel.config_error import ConfigError
+from agent.kernel.validation import read_yaml
 from agent.kernel.interfaces import Intrinsics
 
 OPENCV_DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)

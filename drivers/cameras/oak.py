@@ -190,7 +190,7 @@ class OakCamera(DeviceContext):
 
     @classmethod
     def from_config(cls, camera_cfg, *, stereo: bool, clock: Clock | None = None) -> "OakCamera":
-        """From `agent.config.CameraConfig` (driver 'oak'); `stereo`: whether depth comes from the camera."""
+        """From its config section (`OakCameraConfig`); `stereo`: whether depth comes from the camera."""
         if camera_cfg.driver != "oak":
             raise ValueError(f"OakCamera.from_config: camera.driver is {camera_cfg.driver!r}, expected 'oak'")
         return cls(camera_cfg.width, camera_cfg.height, camera_cfg.fps, stereo=stereo, clock=clock)

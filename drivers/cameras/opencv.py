@@ -56,7 +56,7 @@ class OpenCVCamera(DeviceContext):
 
     @classmethod
     def from_config(cls, camera_cfg, config_dir: str | Path, clock: Clock | None = None) -> "OpenCVCamera":
-        """From `agent.config.CameraConfig` (driver 'opencv'); a relative calibration_file is under config_dir."""
+        """From its config section (`OpenCVCameraConfig`); a relative calibration_file is under config_dir."""
         if camera_cfg.driver != "opencv":
             raise ValueError(f"OpenCVCamera.from_config: camera.driver is {camera_cfg.driver!r}, expected 'opencv'")
         if camera_cfg.fx is not None and camera_cfg.calibration_file:

@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from agent.config import DEFAULT_ROBOT_CONFIG, ROBOT_CONFIG_DIR, ConfigError, load_robot_config
+from agent.kernel.config_error import ConfigError
+
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, ROBOT_CONFIG_DIR, load_robot_config
 
 SHIPPED = sorted(ROBOT_CONFIG_DIR.glob("*.yaml"))
 
@@ -123,7 +125,7 @@ def test_yaml_is_read_safely(tmp_path):
 
 
 def _gope(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "agent.cli", *args], capture_output=True, text=True, timeout=60)
+    return subprocess.run([sys.executable, "-m", "agent.app.cli", *args], capture_output=True, text=True, timeout=60)
 
 
 def test_cli_config_check_ok_and_bad(tmp_path):

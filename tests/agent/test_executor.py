@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import pytest
 
 from agent.kernel.clock import SimClock
-from agent.config import DEFAULT_ROBOT_CONFIG, load_robot_config
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, load_robot_config
 from mocks.mock_base_config import SimBaseConfig
 from agent.executor import ExecutionFault, Executor
 from agent.kernel.interfaces import DeviceError

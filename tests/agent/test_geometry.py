@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from agent.geometry import (CameraMount, PathCommand, PoiObservation, apply_path, bearing_from_column, camera_goal,
                             plan_path, wrap_angle)
-from agent.geometry_eval import evaluate_methods
+from agent.app.eval.geometry_eval import evaluate_methods
 from tests.agent import geometry_oracle as oracle
 
 TOL_M = 1e-6

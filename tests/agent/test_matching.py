@@ -14,7 +14,7 @@ from agent.perception.models import ModelError, onnx_session
 from agent.perception.text_detection import TextBox
 from agent.perception.text_normalize import edit_distance, normalize_text, text_similarity
 from agent.perception.text_recognition import rectified_crop
-from tests.agent.perception_scenes import (frontal_quad, oblique_quad, place, sign_panel, street_frame,
+from agent.app.eval.scenes import (frontal_quad, oblique_quad, place, sign_panel, street_frame,
                                            textured_background)
 
 # --- text ---------------------------------------------------------------------------------------------------------

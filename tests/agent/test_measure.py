@@ -11,7 +11,7 @@ import pytest
 from agent.perception.measure import (MeasureError, bearing_rad, center_depth, measure_poi,
                                       perspective_centre_column, poi_depth, sign_to_text_ratio, text_edge_heights)
 from agent.kernel.interfaces import Intrinsics
-from tests.agent.perception_scenes import frontal_quad, oblique_quad, sign_panel, street_frame
+from agent.app.eval.scenes import frontal_quad, oblique_quad, sign_panel, street_frame
 from tests.agent.test_facade import plane_depth
 
 INTR = Intrinsics.from_fov(640, 480, math.radians(70))

@@ -14,7 +14,7 @@ from agent.perception.depth import FrameDepth
 from agent.perception.models import ModelError, ensure_models
 from agent.perception.pipeline import Perception, PoiSpec, Sighting, annotate
 from agent.kernel.interfaces import Frame, Intrinsics
-from tests.agent.perception_scenes import frontal_quad, sign_panel, street_frame, textured_background
+from agent.app.eval.scenes import frontal_quad, sign_panel, street_frame, textured_background
 from tests.agent.test_facade import plane_depth
 
 INTR = Intrinsics.from_fov(640, 480, math.radians(70))

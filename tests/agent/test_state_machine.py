@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from agent.config import DEFAULT_ROBOT_CONFIG, load_robot_config
-from agent.dry_run import SimSetup, run_episode
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, load_robot_config
+from agent.app.dry_run import SimSetup, run_episode
 from agent.state_machine import AgentOptions
 from mocks.camera_faults import FaultyCamera
 from mocks.world import load_world

@@ -9,7 +9,7 @@ import pytest
 from agent.perception.models import ensure_models, onnx_session
 from agent.perception.text_detection import (UNCLIP_RATIO, TextBox, TextDetector, kernel_to_quad, line_runs,
                                              merge_boxes, quad_iou)
-from tests.agent.perception_scenes import frontal_quad, oblique_quad, street_frame, textured_background
+from agent.app.eval.scenes import frontal_quad, oblique_quad, street_frame, textured_background
 
 
 @pytest.fixture(scope="session")

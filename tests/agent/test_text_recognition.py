@@ -11,7 +11,7 @@ from agent.perception.models import ModelError, ensure_models, onnx_session
 from agent.perception.text_detection import TextBox
 from agent.perception.text_normalize import normalize_text
 from agent.perception.text_recognition import TextRecognizer, rectified_crop, width_batches
-from tests.agent.perception_scenes import frontal_quad, oblique_quad, street_frame
+from agent.app.eval.scenes import frontal_quad, oblique_quad, street_frame
 
 
 @pytest.fixture(scope="session")

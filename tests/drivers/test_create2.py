@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from agent.kernel.clock import RealClock, SimClock
-from agent.config import load_robot_config
+from agent.app.robot_config import load_robot_config
 from drivers.bases.create2 import Create2Base, Packet, StreamParser, probe, unwrap_delta
 from agent.kernel.interfaces import DeviceError, HazardStop
 from mocks.create2_oi import Create2Emulator, WheelCommand

@@ -23,7 +23,8 @@ import pytest
 import yaml
 
 from agent.kernel.clock import Clock, RealClock, SimClock
-from agent.config import RobotConfig, load_robot_config
+from agent.config import RobotConfig
+from agent.app.robot_config import load_robot_config
 from agent.executor import ExecutionFault, Executor
 from drivers.bases.create2 import Create2Base
 from drivers.bases.dynamixel import DynamixelBase

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from agent.kernel.clock import SimClock
-from agent.config import CameraConfig
+from drivers.cameras.oak_config import OakCameraConfig
 from drivers.cameras.oak import (OakCamera, OakStreams, TimestampPairing, color_to_bgr, depth_to_metres,
                                  intrinsics_from_calibration)
 from agent.kernel.interfaces import DeviceError, Intrinsics
@@ -164,7 +164,7 @@ def test_without_depthai_the_message_names_the_extra(monkeypatch):
 
 
 def test_from_config():
-    camera = OakCamera.from_config(CameraConfig(driver="oak", width=640, height=400, fps=15.0), stereo=False)
+    camera = OakCamera.from_config(OakCameraConfig(driver="oak", width=640, height=400, fps=15.0), stereo=False)
     assert (camera.width, camera.height, camera.fps, camera.stereo) == (640, 400, 15.0, False)
-    with pytest.raises(ValueError, match="reads its intrinsics from the device"):
-        CameraConfig(driver="oak", width=640, height=480, fx=1.0, fy=1.0, cx=1.0, cy=1.0)
+    with pytest.raises(ValueError, match="fx"):  # the OAK reads its intrinsics from the device: no such key
+        OakCameraConfig(driver="oak", width=640, height=480, fx=1.0, fy=1.0, cx=1.0, cy=1.0)

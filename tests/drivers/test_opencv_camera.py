@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from agent.kernel.clock import SimClock
-from agent.config import CameraConfig
-from agent.kernel.validation import ConfigError
+from drivers.cameras.opencv_config import OpenCVCameraConfig
+from agent.kernel.config_error import ConfigError
 from drivers.cameras.calibration import load_calibration
 from drivers.cameras.opencv import OpenCVCamera
 from agent.kernel.interfaces import DeviceError, Intrinsics
@@ -240,14 +240,14 @@ def test_the_calibrated_distortion_is_removed_from_every_frame(tmp_path):
 
 def test_from_config_reads_intrinsics_calibration_or_field_of_view(tmp_path):
     _opencv_file(tmp_path / "cam.yaml")
-    cam = OpenCVCamera.from_config(CameraConfig(driver="opencv", width=640, height=480, device="1",
+    cam = OpenCVCamera.from_config(OpenCVCameraConfig(driver="opencv", width=640, height=480, device="1",
                                                 calibration_file="cam.yaml"), tmp_path)
     assert cam.device == 1 and cam.intrinsics == EXPECTED
-    cam = OpenCVCamera.from_config(CameraConfig(driver="opencv", width=640, height=480, hfov_deg=90.0), tmp_path)
+    cam = OpenCVCamera.from_config(OpenCVCameraConfig(driver="opencv", width=640, height=480, hfov_deg=90.0), tmp_path)
     assert cam.intrinsics.fx == pytest.approx(320.0)
-    cam = OpenCVCamera.from_config(CameraConfig(driver="opencv", width=640, height=480, fx=500.0, fy=501.0,
+    cam = OpenCVCamera.from_config(OpenCVCameraConfig(driver="opencv", width=640, height=480, fx=500.0, fy=501.0,
                                                 cx=320.0, cy=240.0, device="/dev/video2"), tmp_path)
     assert cam.device == "/dev/video2" and cam.intrinsics == Intrinsics(640, 480, 500.0, 501.0, 320.0, 240.0)
     with pytest.raises(ValueError, match="calibration .* is for 640x480 images, but 320x240 was asked for"):
-        OpenCVCamera.from_config(CameraConfig(driver="opencv", width=320, height=240, calibration_file="cam.yaml"),
+        OpenCVCamera.from_config(OpenCVCameraConfig(driver="opencv", width=320, height=240, calibration_file="cam.yaml"),
                                  tmp_path)

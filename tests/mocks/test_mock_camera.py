@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from agent.kernel.clock import SimClock
-from agent.config import DEFAULT_WORLD
+from agent.app.robot_config import DEFAULT_WORLD
 from agent.kernel.camera_config import Mount
 from agent.kernel.interfaces import DeviceError, Intrinsics
 from mocks.mock_camera import MockCamera, MockStereoCamera

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from agent.config import DEFAULT_WORLD
+from agent.app.robot_config import DEFAULT_WORLD
 from agent.kernel.camera_config import Mount
 from agent.kernel.validation import build
 from agent.kernel.interfaces import Intrinsics

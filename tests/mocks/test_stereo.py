@@ -10,7 +10,7 @@ import pytest
 
 from agent.kernel.interfaces import Intrinsics
 from mocks.stereo import StereoMatcher
-from tests.mocks.bench_stereo import band_stats, rendered_frames, sky_hole_share
+from agent.app.eval.measure_stereo import band_stats, rendered_frames, sky_hole_share
 
 INTR = Intrinsics.from_fov(640, 480, math.radians(70))  # the simulated OAK-D colour camera
 BASELINE_M = 0.075

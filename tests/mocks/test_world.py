@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 import yaml
 
-from agent.config import DEFAULT_WORLD
-from agent.kernel.validation import ConfigError
+from agent.app.robot_config import DEFAULT_WORLD
+from agent.kernel.config_error import ConfigError
 from mocks.world import load_world, optimal_viewpoint
 
 PAPER_POIS = ["Frangcors Fancy", "CU", "Hugh Gimbap", "Lotteria", "Paris Baguette", "Cafe Pascucci", "Lotte Tour"]

@@ -2,7 +2,7 @@
 on each emulated base, one run at a time (they are real time), with the fault-to-zero time read from the
 emulator's own record of the wheels, the exit status, the stderr line and the log's last event.
 
-    python -m tests.drivers.bench_fault_matrix [--json]
+    python -m agent.app.eval.fault_matrix [--json]
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ START = ["--start=47.6,2.5,95", "--poi", "Lotte Tour"]
 
 def run_one(base: str, fault: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
-        res = subprocess.run([sys.executable, "-m", "agent.cli", "dry-run", "--base", base, "--fault", fault,
+        res = subprocess.run([sys.executable, "-m", "agent.app.cli", "dry-run", "--base", base, "--fault", fault,
                               "--json", "--out", tmp, *START], capture_output=True, text=True, timeout=300,
                              stdin=subprocess.DEVNULL)
         (folder,) = Path(tmp).glob("dry-run-*")

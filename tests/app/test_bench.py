@@ -12,10 +12,10 @@ import cv2
 import numpy as np
 import pytest
 
-from agent.bench import Candidates, ViewCache, boxes_overlap, run_viewpoint_bench, select_pairs, select_variants
-from agent.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, collisions, failure_reasons, reached,
+from agent.app.eval.bench import Candidates, ViewCache, boxes_overlap, run_viewpoint_bench, select_pairs, select_variants
+from agent.app.eval.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, collisions, failure_reasons, reached,
                                 summarise, template_matched)
-from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, REPO_ROOT, load_robot_config
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, REPO_ROOT, load_robot_config
 from mocks.world import load_world
 
 
@@ -271,7 +271,7 @@ def test_small_run_pairs_are_in_the_test_set(small_run):
 def test_small_run_pairs_match_episodes_run_directly(small_run):
     """The second variant reused the first one's readings of shared frames: its results are those of plain
     episodes with the same configuration and seed."""
-    from agent.dry_run import SimSetup, run_episode
+    from agent.app.dry_run import SimSetup, run_episode
     from agent.state_machine import AgentOptions
 
     report, _ = small_run
@@ -323,7 +323,7 @@ def test_results_do_not_depend_on_the_worker_count(tmp_path):
 
 
 def test_the_reported_command_can_be_pasted_from_the_repository(monkeypatch, tmp_path):
-    from agent.bench import _command
+    from agent.app.eval.bench import _command
 
     args = dict(method="both", depth=None, ablation=True, limit=None, workers=2, seed=0, out_dir=Path("runs/b"))
     monkeypatch.chdir(REPO_ROOT)

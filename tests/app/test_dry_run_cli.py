@@ -13,7 +13,7 @@ REQUIRED_KEYS = {"outcome", "reason", "states", "commands", "final_pose", "optim
 
 
 def _dry_run(*args: str, cwd) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "agent.cli", "dry-run", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "agent.app.cli", "dry-run", *args], capture_output=True, text=True,
                           timeout=300, cwd=cwd, stdin=subprocess.DEVNULL)
 
 
@@ -25,7 +25,7 @@ def peak():
     line = next(l for l in open("/proc/self/status") if l.startswith("VmHWM"))
     open(sys.argv[1], "w").write(line.split()[1])
 atexit.register(peak)
-from agent.cli import main
+from agent.app.cli import main
 sys.exit(main(sys.argv[2:]))
 """
 

@@ -23,7 +23,7 @@ MAX_FAULT_TO_ZERO_MS = 200.0
 
 
 def _gope(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "agent.cli", *args], capture_output=True, text=True, timeout=300,
+    return subprocess.run([sys.executable, "-m", "agent.app.cli", *args], capture_output=True, text=True, timeout=300,
                           cwd=cwd, stdin=subprocess.DEVNULL)
 
 
@@ -129,7 +129,7 @@ def test_a_150_ms_host_pause_mid_drive_does_not_end_the_run(tmp_path, base):
                                                                                   marks=pytest.mark.slow)])
 def test_a_kill_from_outside_stops_the_robot_and_exits_with_its_status(tmp_path, signum, status):
     """As `kill`, a systemd stop or a closed SSH session does it: the signal from another process, mid-drive."""
-    proc = subprocess.Popen([sys.executable, "-m", "agent.cli", "dry-run", "--base", "create2", "--out",
+    proc = subprocess.Popen([sys.executable, "-m", "agent.app.cli", "dry-run", "--base", "create2", "--out",
                              str(tmp_path), *FAULT_START], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=tmp_path, stdin=subprocess.DEVNULL)
     try:

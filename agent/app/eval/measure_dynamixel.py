@@ -1,6 +1,6 @@
 """Cycle time of DynamixelBase on the emulated bus: one GroupSyncWrite (goal velocity) + one GroupSyncRead.
 
-    python -m tests.drivers.bench_dynamixel [--cycles N] [--baud B]
+    python -m agent.app.eval.measure_dynamixel [--cycles N] [--baud B]
 
 The emulator answers at once over a pseudo-terminal, so this measures the host side (SDK, driver, emulator, the
 kernel's pty); real servos add the wire time printed for reference, their Return Delay Time and USB latency.

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from agent.cli import main
-from agent.config import load_robot_config
+from agent.app.cli import main
+from agent.app.robot_config import load_robot_config
 from mocks.create2_oi import Create2Emulator, WheelCommand
 from mocks.dynamixel_bus import DynamixelBusEmulator
 from tests.drivers.test_executor_on_buses import (
@@ -134,7 +134,7 @@ def test_probe_with_nothing_on_the_port_says_so(tmp_path, silent_port, capsys):
 
 def test_probe_of_a_port_that_does_not_exist_is_one_clear_line_without_a_traceback(tmp_path):
     missing = str(tmp_path / "ttyACM7")
-    done = subprocess.run([sys.executable, "-m", "agent.cli", "hw", "probe", "--config",
+    done = subprocess.run([sys.executable, "-m", "agent.app.cli", "hw", "probe", "--config",
                            config_file(tmp_path, "turtlebot3_burger", missing)],
                           capture_output=True, text=True, timeout=60, cwd=REPO)
     assert done.returncode == 2  # the probe ran and printed its report; the base is not usable

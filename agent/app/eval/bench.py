@@ -40,8 +40,10 @@ from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
-from agent import bench_report
-from agent.config import ConfigError, RobotConfig, display_path, load_robot_config
+from agent.app.eval import bench_report
+from agent.kernel.config_error import ConfigError
+from agent.config import RobotConfig
+from agent.app.robot_config import display_path, load_robot_config
 from agent.state_machine import AgentOptions
 from mocks.world import World, load_world
 
@@ -297,8 +299,8 @@ class _Worker:
     def setup(self, variant: Variant):
         key = variant.key
         if key not in self._setups:
-            from agent.assembly import make_perception
-            from agent.dry_run import SimSetup
+            from agent.app.assembly import make_perception
+            from agent.app.dry_run import SimSetup
 
             cfg = variant.robot_config(self.cfg)
             if self._setups:
@@ -322,7 +324,7 @@ class _Worker:
         return "pair", pair.index, {v.key: self.episode(v, pair, seed) for v in self.variants}
 
     def episode(self, variant: Variant, pair: Pair, seed: int) -> dict[str, Any]:
-        from agent.dry_run import run_episode
+        from agent.app.dry_run import run_episode
 
         sim = self.setup(variant)
         latency = self._latency[variant.key]
@@ -476,7 +478,7 @@ def run_viewpoint_bench(*, world_path: Path, config_path: Path, method: str, dep
 def _report(cfg: RobotConfig, world: World, candidates: Candidates, cache: ViewCache, variants: list[Variant],
             pairs: list[Pair], results: dict[str, dict[int, dict[str, Any]]], limit: int | None, workers: int,
             seed: int, args: dict[str, Any], times: dict[str, float]) -> dict[str, Any]:
-    from agent.assembly import camera_intrinsics
+    from agent.app.assembly import camera_intrinsics
     from mocks.world import optimal_viewpoint
 
     k = camera_intrinsics(cfg)

@@ -8,8 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, ConfigError, load_robot_config
-from agent.perception_eval import (MIN_LEGIBLE_HEIGHT_PX, View, ViewEvaluator, owner_sign, poi_stats,
+from agent.kernel.config_error import ConfigError
+
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
+from agent.app.eval.perception_eval import (MIN_LEGIBLE_HEIGHT_PX, View, ViewEvaluator, owner_sign, poi_stats,
                                    sample_views, summarise)
 from mocks.world import load_world
 

@@ -25,15 +25,17 @@ from typing import Any, Callable, Iterator
 import cv2
 import numpy as np
 
-from agent.assembly import camera_intrinsics, make_base, make_depth_estimator, make_normal_estimator, make_perception
+from agent.app.assembly import camera_intrinsics, make_base, make_depth_estimator, make_normal_estimator, make_perception
 from agent.kernel.clock import Clock, RealClock, SimClock
-from agent.config import ROBOT_CONFIG_DIR, ConfigError, RobotConfig, load_robot_config
-from agent.devices import BASE_DRIVERS
+from agent.kernel.config_error import ConfigError
+from agent.config import RobotConfig
+from agent.app.robot_config import ROBOT_CONFIG_DIR, load_robot_config
+from agent.app.devices import BASE_DRIVERS
 from agent.executor import Executor
 from agent.geometry import apply_path
 from agent.kernel.poses import compose, wrap_angle
 from agent.perception.pipeline import Perception, PoiSpec, annotate
-from agent.run_log import RunLog
+from agent.kernel.run_log import RunLog
 from agent.state_machine import Agent, AgentContext, AgentOptions, Snapshot
 from agent.kernel.wheel_base import WheelBaseConfig
 from agent.kernel.interfaces import Camera, DifferentialBase, Intrinsics

@@ -1,6 +1,6 @@
 """What the viewpoint benchmark says: metrics from per-pair results (pure functions), the Markdown report and the plot.
 
-A per-pair result is the dict `agent.dry_run.run_episode` returns (plus the pair's fields added by agent.bench).
+A per-pair result is the dict `agent.app.dry_run.run_episode` returns (plus the pair's fields added by agent.app.eval.bench).
 Accuracies are percentages. A tolerance is inclusive: an error of exactly 5.0 m (or 60.0°) is within the paper's
 criterion. The paper's mean accuracy is the mean of its per-POI accuracies ("mean ACC"); the pooled share over all
 pairs is given beside it.

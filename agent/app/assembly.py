@@ -10,13 +10,18 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-from agent.config import ConfigError, RobotConfig
+from agent.config import RobotConfig
+from agent.kernel.camera_config import PinholeCameraConfig
 from agent.kernel.interfaces import Intrinsics
+from agent.kernel.config_error import ConfigError
 
 
 def camera_intrinsics(cfg: RobotConfig) -> Intrinsics:
     """Intrinsics from the config: explicit fx fy cx cy, a calibration file, or a field of view."""
     cam = cfg.camera
+    if not isinstance(cam, PinholeCameraConfig):
+        raise ConfigError(cfg.source, "camera.driver", cam.driver,
+                          "no intrinsics in the config: this camera reads them from the device at connect")
     if cam.fx is not None:
         return Intrinsics(cam.width, cam.height, cam.fx, cam.fy, cam.cx, cam.cy)
     if cam.calibration_file:
@@ -28,28 +33,23 @@ def camera_intrinsics(cfg: RobotConfig) -> Intrinsics:
                               f"calibrated for {intrinsics.width}x{intrinsics.height}, but camera.width/height "
                               f"are {cam.width}x{cam.height}")
         return intrinsics
-    if cam.hfov_deg is not None:
-        return Intrinsics.from_fov(cam.width, cam.height, math.radians(cam.hfov_deg))
-    raise ConfigError(cfg.source, "camera", None, "no intrinsics: the OAK reads them from the device at connect")
+    return Intrinsics.from_fov(cam.width, cam.height, math.radians(cam.hfov_deg))
 
 
 def make_camera(cfg: RobotConfig):
-    """The real camera driver the config names (not connected yet)."""
-    driver = cfg.camera.driver
-    if driver == "opencv":
-        from drivers.cameras.opencv import OpenCVCamera
+    """The real camera driver the config names (not connected yet), from the registry of camera drivers."""
+    from agent.app.devices import CAMERA_DRIVERS
 
-        return OpenCVCamera.from_config(cfg.camera, cfg.resolve("."))
-    if driver == "oak":
-        from drivers.cameras.oak import OakCamera
-
-        return OakCamera.from_config(cfg.camera, stereo=cfg.depth.source == "stereo")
-    raise ConfigError(cfg.source, "camera.driver", driver, "the simulated camera runs only under `gope dry-run`")
+    build = CAMERA_DRIVERS[cfg.camera.driver].build
+    if build is None:
+        raise ConfigError(cfg.source, "camera.driver", cfg.camera.driver,
+                          "the simulated camera runs only under `gope dry-run`")
+    return build(cfg.camera, cfg)
 
 
 def make_base(cfg: RobotConfig, clock=None):
     """The real base driver the config names (not connected yet), from the one registry of base drivers."""
-    from agent.devices import BASE_DRIVERS
+    from agent.app.devices import BASE_DRIVERS
 
     build = BASE_DRIVERS[cfg.base.driver].build
     if build is None:

@@ -6,7 +6,7 @@ optical axis (never within 5° of edge-on), optimal image-height share 0.05-0.3.
 facade normal where the sign's image height is the optimal share, facing the sign; each command is executed as
 pure SE(2) motion and the camera's final pose compared with it.
 
-    python -m agent.geometry_eval --scenes 20000 --seed 0 --json
+    python -m agent.app.eval.geometry_eval --scenes 20000 --seed 0 --json
 """
 
 from __future__ import annotations

@@ -10,11 +10,11 @@ import sys
 import pytest
 
 from agent import __version__
-from agent.cli import build_parser
+from agent.app.cli import build_parser
 
 
 def gope(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "agent.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "agent.app.cli", *args], capture_output=True, text=True,
                           timeout=timeout, stdin=subprocess.DEVNULL)
 
 
@@ -36,7 +36,7 @@ def _all_command_paths() -> list[list[str]]:
 
 @pytest.mark.parametrize("path", _all_command_paths(), ids=lambda p: " ".join(p) or "gope")
 def test_every_command_has_help(path, capsys):
-    from agent.cli import main
+    from agent.app.cli import main
 
     with pytest.raises(SystemExit) as info:
         main([*path, "--help"])

@@ -10,14 +10,16 @@ from typing import Any, Callable
 
 import cv2
 
-from agent.assembly import make_base, make_camera, make_perception
+from agent.app.assembly import make_base, make_camera, make_perception
 from agent.kernel.clock import RealClock
-from agent.config import ConfigError, RobotConfig, load_robot_config
-from agent.consent import user_says_yes
+from agent.kernel.config_error import ConfigError
+from agent.config import RobotConfig
+from agent.app.robot_config import load_robot_config
+from agent.app.consent import user_says_yes
 from agent.executor import Executor
 from agent.geometry import CameraMount, plan_path
 from agent.perception.pipeline import PoiSpec, annotate
-from agent.run_log import RunLog
+from agent.kernel.run_log import RunLog
 from agent.state_machine import Agent, AgentContext, Snapshot
 
 

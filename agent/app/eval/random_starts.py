@@ -1,8 +1,8 @@
 """Measurement script (not a test): `gope dry-run` from seeded random starts, as a user would run it.
 
-    python -m tests.agent.eval_random_starts [--starts 100] [--workers 2] [--depth sim] [--json]
+    python -m agent.app.eval.random_starts [--starts 100] [--workers 2] [--depth sim] [--json]
 
-Each seed picks a random grid node and heading of the default world (agent.dry_run.default_start) and lets the
+Each seed picks a random grid node and heading of the default world (agent.app.dry_run.default_start) and lets the
 agent choose the nearest POI, so unlike the benchmark the POI need not be in view at the start. For the `exact`
 and `paper` methods it prints the share of runs whose final camera is within 1 m and 15°, and within the paper's
 5 m and 60°, of the optimal viewpoint, and the outcomes.
@@ -22,8 +22,8 @@ _SIM = {}
 
 
 def _episode(args: tuple[str, str, int]) -> dict:
-    from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
-    from agent.dry_run import SimSetup, default_start, run_episode
+    from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
+    from agent.app.dry_run import SimSetup, default_start, run_episode
     from mocks.world import load_world
 
     method, depth, seed = args

@@ -1,6 +1,6 @@
 """Stereo depth accuracy on rendered street views: median relative error per 2 m band from 2 to 10 m.
 
-    python -m tests.mocks.bench_stereo [--frames 72] [--seed 0]
+    python -m agent.app.eval.measure_stereo [--frames 72] [--seed 0]
 
 Frames are rendered from seeded random capture nodes and headings of the simulated street with the simulated
 robot's camera (640 x 480, 70 degree HFOV, 7.5 cm baseline, sensor noise on). The error is |stereo - true| / true
@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from agent.assembly import camera_intrinsics
-from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
+from agent.app.assembly import camera_intrinsics
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
 from mocks.renderer import Renderer
 from mocks.stereo import StereoMatcher
 from mocks.world import load_world

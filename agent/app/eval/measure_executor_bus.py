@@ -1,6 +1,6 @@
 """The control-loop rate the executor sustains on each emulated base, in real time, and what one cycle's bus I/O costs.
 
-    python -m tests.drivers.bench_executor_bus [--rates 50,100,200] [--repeats N]
+    python -m agent.app.eval.measure_executor_bus [--rates 50,100,200] [--repeats N]
 
 For each base (TurtleBot3 Burger on the emulated Dynamixel bus at 1 Mbps, Create 2 on the emulated OI) and each
 loop rate asked for, the executor runs the turn / drive / turn of the bus tests on a RealClock; the report gives the
@@ -18,20 +18,28 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import tempfile
 import time
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 from agent.kernel.clock import RealClock
-from agent.config import CREATE2_MAX_RATE_HZ, RobotConfig
+from agent.config import RobotConfig
+from agent.app.robot_config import CREATE2_MAX_RATE_HZ, ROBOT_CONFIG_DIR, load_robot_config
+from agent.geometry import PathCommand
 from agent.executor import ExecutionFault, ExecutionReport, Executor
 from drivers.bases.create2 import Create2Base
 from drivers.bases.dynamixel import DynamixelBase
 from agent.kernel.interfaces import WheelState
 from mocks.create2_oi import Create2Emulator
 from mocks.dynamixel_bus import DynamixelBusEmulator
-from tests.drivers.test_executor_on_buses import COMMAND, DXL_BAUD_CODE_1M, robot_config
+
+COMMAND = PathCommand(center_turn=-0.4, turn1=0.3, distance=0.5, turn2=0.6, method="exact")
+DXL_BAUD_CODE_1M = 3  # Baud Rate (8) = 3 is 1 Mbps, as on a TurtleBot3
+
+
+def robot_config(name: str, port: str) -> RobotConfig:
+    """The shipped robot config `name` with its base port pointing at the emulator."""
+    cfg = load_robot_config(ROBOT_CONFIG_DIR / f"{name}.yaml")
+    return cfg.with_overrides(base=replace(cfg.base, port=port))
 
 
 class TimedBase:
@@ -78,16 +86,16 @@ def _run(name: str, cfg: RobotConfig, base, rate_hz: float) -> Result:
     return Result(name, rate_hz, report, fault, sorted(s * 1000.0 for s in timed.cycle_s))
 
 
-def _dynamixel_rig(folder: Path, clock: RealClock):
+def _dynamixel_rig(clock: RealClock):
     bus = DynamixelBusEmulator({1: "XL430-W250", 2: "XL430-W250"}, clock=clock)
     for dxl_id in (1, 2):
         bus.set_register(dxl_id, "baud_rate", DXL_BAUD_CODE_1M)
-    return bus, robot_config(folder, "turtlebot3_burger", bus.device_path), DynamixelBase
+    return bus, robot_config("turtlebot3_burger", bus.device_path), DynamixelBase
 
 
-def _create2_rig(folder: Path, clock: RealClock):
+def _create2_rig(clock: RealClock):
     robot = Create2Emulator(clock)
-    return robot, robot_config(folder, "create2_oak", robot.port), Create2Base
+    return robot, robot_config("create2_oak", robot.port), Create2Base
 
 
 def measure(rates_hz: list[float], repeats: int) -> list[Result]:
@@ -95,16 +103,15 @@ def measure(rates_hz: list[float], repeats: int) -> list[Result]:
     over 100 ms answers late and trips the emulated servos' bus watchdog, which says nothing about the loop."""
     results = []
     clock = RealClock()
-    with tempfile.TemporaryDirectory() as folder:
-        for name, rig in (("dynamixel", _dynamixel_rig), ("create2", _create2_rig)):
-            emulator, cfg, driver = rig(Path(folder), clock)
-            with emulator:
-                for rate_hz in rates_hz:
-                    if name == "create2" and rate_hz > CREATE2_MAX_RATE_HZ:
-                        continue  # its stream brings a new reading only every 15 ms: the config refuses faster loops
-                    for _ in range(repeats):  # a fresh connection each time, so runs are independent
-                        with driver.from_config(cfg.base, clock=clock) as base:
-                            results.append(_run(name, cfg, base, rate_hz))
+    for name, rig in (("dynamixel", _dynamixel_rig), ("create2", _create2_rig)):
+        emulator, cfg, driver = rig(clock)
+        with emulator:
+            for rate_hz in rates_hz:
+                if name == "create2" and rate_hz > CREATE2_MAX_RATE_HZ:
+                    continue  # its stream brings a new reading only every 15 ms: the config refuses faster loops
+                for _ in range(repeats):  # a fresh connection each time, so runs are independent
+                    with driver.from_config(cfg.base, clock=clock) as base:
+                        results.append(_run(name, cfg, base, rate_hz))
     return results
 
 

@@ -1,7 +1,8 @@
-"""The one registry of base drivers: a `base.driver` name -> its config section, how to build it, how to probe it.
+"""The registries of devices: a `camera.driver` / `base.driver` name -> its config section, how to build the
+driver, how to probe it.
 
-`gope run`, `gope dry-run --base ...` and `gope hw` all dispatch here; the config's `base:` section is the
-tagged union of the registered config classes (agent/config.py), so adding a base is one entry.
+`gope run`, `gope dry-run --base ...` and `gope hw` all dispatch here; a config file's `camera:` and `base:` sections
+are the tagged unions of the registered config classes (agent/app/robot_config.py), so adding a device is one entry.
 Builders and probes import their driver lazily: `gope config check` never loads a hardware SDK.
 """
 
@@ -13,8 +14,11 @@ from typing import Any, Callable
 from agent.kernel.clock import Clock
 from drivers.bases.create2_config import Create2BaseConfig
 from drivers.bases.dynamixel_config import DynamixelBaseConfig
-from agent.kernel.interfaces import DeviceError, DifferentialBase
+from agent.kernel.interfaces import Camera, DeviceError, DifferentialBase
+from drivers.cameras.oak_config import OakCameraConfig
+from drivers.cameras.opencv_config import OpenCVCameraConfig
 from mocks.mock_base_config import MockBaseConfig
+from mocks.mock_camera_config import SimCameraConfig
 
 PROBE_IDS = range(0, 10)  # pinged besides the configured ids: finds servos whose id was never changed or mixed up
 
@@ -82,4 +86,29 @@ BASE_DRIVERS: dict[str, BaseDriver] = {
     "dynamixel": BaseDriver(DynamixelBaseConfig, _build_dynamixel, _probe_dynamixel, _emulate_dynamixel,
                             "turtlebot3_burger.yaml"),
     "create2": BaseDriver(Create2BaseConfig, _build_create2, _probe_create2, _emulate_create2, "create2_oak.yaml"),
+}
+
+
+@dataclass(frozen=True)
+class CameraDriver:
+    config: type
+    build: Callable[[Any, Any], Camera] | None  # (camera section, robot config) -> driver; None: simulator only
+
+
+def _build_opencv(cam: OpenCVCameraConfig, robot) -> Camera:
+    from drivers.cameras.opencv import OpenCVCamera
+
+    return OpenCVCamera.from_config(cam, robot.resolve("."))
+
+
+def _build_oak(cam: OakCameraConfig, robot) -> Camera:
+    from drivers.cameras.oak import OakCamera
+
+    return OakCamera.from_config(cam, stereo=robot.depth.source == "stereo")
+
+
+CAMERA_DRIVERS: dict[str, CameraDriver] = {
+    "sim": CameraDriver(SimCameraConfig, None),
+    "opencv": CameraDriver(OpenCVCameraConfig, _build_opencv),
+    "oak": CameraDriver(OakCameraConfig, _build_oak),
 }

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import signal
 import sys
 from pathlib import Path
 from typing import Callable, Sequence
@@ -53,7 +55,7 @@ def _print_json(obj: object) -> None:
 # --- gope config check -------------------------------------------------------------------------------------------
 
 def cmd_config_check(args: argparse.Namespace) -> int:
-    from agent.config import load_robot_config
+    from agent.app.robot_config import load_robot_config
 
     cfg = load_robot_config(args.file)
     if args.json:
@@ -62,6 +64,13 @@ def cmd_config_check(args: argparse.Namespace) -> int:
     else:
         print(f"{args.file}: ok — robot '{cfg.name}', camera {cfg.camera.driver}, base {cfg.base.driver}, "
               f"depth {cfg.depth.source}, planner {cfg.planner.method}")
+    return 0
+
+
+def cmd_config_schema(args: argparse.Namespace) -> int:
+    from agent.app.robot_config import robot_config_schema
+
+    _print_json(robot_config_schema())
     return 0
 
 
@@ -111,8 +120,8 @@ def cmd_models(args: argparse.Namespace) -> int:
 # --- gope sim render ---------------------------------------------------------------------------------------------
 
 def cmd_sim_render(args: argparse.Namespace) -> int:
-    from agent.assembly import camera_intrinsics
-    from agent.config import load_robot_config
+    from agent.app.assembly import camera_intrinsics
+    from agent.app.robot_config import load_robot_config
     from mocks.sim_render import write_render_outputs
     from mocks.world import load_world
 
@@ -132,7 +141,7 @@ def cmd_sim_render(args: argparse.Namespace) -> int:
 # --- gope dry-run / run ------------------------------------------------------------------------------------------
 
 def cmd_dry_run(args: argparse.Namespace) -> int:
-    from agent.dry_run import dry_run
+    from agent.app.dry_run import dry_run
 
     start = _floats(args.start, 3, "--start") if args.start else None
     result = dry_run(config_path=args.config, world_path=args.world, poi=args.poi, start=start,
@@ -144,7 +153,7 @@ def cmd_dry_run(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from agent.real_run import real_run
+    from agent.app.real_run import real_run
 
     result = real_run(config_path=args.config, poi=args.poi, assume_yes=args.yes, dry_plan=args.dry_plan,
                       out_dir=args.out, echo=None if args.json else print, ask=_ask)
@@ -164,7 +173,7 @@ def _outcome_status(command: str, result: dict, good: tuple[str, ...]) -> int:
 # --- gope hw -----------------------------------------------------------------------------------------------------
 
 def cmd_hw(args: argparse.Namespace) -> int:
-    from agent import hardware
+    from agent.app import hardware
 
     if args.action == "probe":
         report = hardware.probe(args.config)
@@ -182,7 +191,7 @@ def cmd_hw(args: argparse.Namespace) -> int:
 # --- gope bench --------------------------------------------------------------------------------------------------
 
 def cmd_bench_viewpoint(args: argparse.Namespace) -> int:
-    from agent.bench import run_viewpoint_bench
+    from agent.app.eval.bench import run_viewpoint_bench
 
     report = run_viewpoint_bench(world_path=args.world, config_path=args.config, method=args.method,
                                  depth=args.depth, ablation=args.ablation, limit=args.limit,
@@ -200,7 +209,7 @@ def _json_option(parser: argparse.ArgumentParser, help: str = "machine-readable 
 
 
 def _world_option(parser: argparse.ArgumentParser, default: Path) -> None:
-    from agent.config import display_path
+    from agent.app.robot_config import display_path
 
     parser.add_argument("--world", type=Path, default=default, metavar="FILE",
                         help=f"simulated street, a world YAML file (default: {display_path(default)})")
@@ -208,7 +217,7 @@ def _world_option(parser: argparse.ArgumentParser, default: Path) -> None:
 
 def _robot_config_option(parser: argparse.ArgumentParser, default: Path | None = None) -> None:
     """--config, required when there is no default (the real-hardware commands never guess a robot)."""
-    from agent.config import display_path
+    from agent.app.robot_config import display_path
 
     shown = f" (default: {display_path(default)})" if default is not None else ""
     parser.add_argument("--config", type=Path, default=default, required=default is None, metavar="FILE",
@@ -224,7 +233,7 @@ def _out_option(parser: argparse.ArgumentParser, default: Path, what: str) -> No
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
+    from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
 
     p = argparse.ArgumentParser(
         prog="gope",
@@ -239,6 +248,10 @@ def build_parser() -> argparse.ArgumentParser:
     cc.add_argument("file", type=Path, help="robot config YAML to check")
     _json_option(cc)
     cc.set_defaults(func=cmd_config_check)
+    cs = csub.add_parser("schema", help="print the JSON Schema of robot config files (for editors)",
+                         description="The JSON Schema (draft 2020-12) of a robot config file on stdout: point your "
+                                     "editor's YAML language server at it for completion and checks as you type.")
+    cs.set_defaults(func=cmd_config_schema)
 
     pl = sub.add_parser("plan", help="plan the turn/drive/turn path from one POI observation",
                         description="An observation in, the guidance command out (geometry only, no hardware).")
@@ -345,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
-    from agent.config import ConfigError
+    from agent.kernel.config_error import ConfigError
     from agent.kernel.interfaces import DeviceError
 
     errors: list[type[BaseException]] = [UsageError, ConfigError, DeviceError]
@@ -370,8 +383,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return func(args)
     except _user_errors() as exc:
-        print(f"gope: error: {exc}", file=sys.stderr)
+        for line in str(exc).splitlines():  # a file with several mistakes: each on its own line
+            print(f"gope: error: {line}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # `gope ... | head`: the reader has gone; say nothing more
+        sys.stdout = open(os.devnull, "w")
+        return 128 + signal.SIGPIPE
     except KeyboardInterrupt as exc:
         print(f"gope: {exc or 'interrupted'}; motors commanded to zero", file=sys.stderr)
         return interrupts.exit_status(exc)

@@ -1,6 +1,6 @@
 """Benchmark (not a test): the whole perception step on 640 x 480 frames, beside RapidOCR's own call.
 
-    python -m tests.agent.bench_perception [--frames 28] [--seed 0] [--multiscale refine|full]
+    python -m agent.app.eval.measure_perception [--frames 28] [--seed 0] [--multiscale refine|full]
                                            [--reference-python PATH] [--setup-reference]
 
 Frames are the simulator's street (mocks.renderer) seen from seeded poses around each POI, or synthetic street
@@ -30,7 +30,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from agent.config import DEFAULT_WORLD, PerceptionConfig
+from agent.config import PerceptionConfig
+
+from agent.app.robot_config import DEFAULT_WORLD
 from agent.perception.depth import FrameDepth
 from agent.perception.pipeline import Perception, PoiSpec
 from agent.kernel.interfaces import Frame, Intrinsics
@@ -84,7 +86,7 @@ def rendered_frames(n: int, seed: int) -> list[tuple[Frame, PoiSpec]] | None:
 
 
 def synthetic_frames(n: int, seed: int) -> list[tuple[Frame, PoiSpec]]:
-    from tests.agent.perception_scenes import frontal_quad, oblique_quad, sign_panel, street_frame
+    from agent.app.eval.scenes import frontal_quad, oblique_quad, sign_panel, street_frame
 
     texts = ["PARIS BAGUETTE", "CAFE PASCUCCI", "LOTTERIA", "GS25", "CU", "HUGH GIMBAP", "LOTTE TOUR"]
     rng = np.random.default_rng(seed)

@@ -16,8 +16,8 @@ import pytest
 import yaml
 from onnx import TensorProto, helper
 
-from agent.assembly import camera_intrinsics
-from agent.config import DEFAULT_ROBOT_CONFIG, load_robot_config
+from agent.app.assembly import camera_intrinsics
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, load_robot_config
 from mocks.mock_camera import camera_world_pose
 from mocks.renderer import Renderer
 from mocks.sign_templates import sign_templates
@@ -75,7 +75,7 @@ def robot(tmp_path_factory) -> tuple[Path, float]:
 
 
 def _gope(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "agent.cli", *args], capture_output=True, text=True, timeout=120,
+    return subprocess.run([sys.executable, "-m", "agent.app.cli", *args], capture_output=True, text=True, timeout=120,
                           stdin=subprocess.DEVNULL)
 
 
@@ -133,7 +133,7 @@ def test_run_yes_on_an_emulated_bus_whose_port_vanishes_mid_drive_leaves_its_rec
         cfg["base"].update(port=bus.device_path, max_linear_m_s=0.2)
         path = config.parent / "emulated_bot.yaml"
         path.write_text(yaml.safe_dump(cfg))
-        proc = subprocess.Popen([sys.executable, "-m", "agent.cli", "run", "--config", str(path), "--poi", "CU",
+        proc = subprocess.Popen([sys.executable, "-m", "agent.app.cli", "run", "--config", str(path), "--poi", "CU",
                                  "--yes", "--json", "--out", str(tmp_path)], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
         try:

@@ -29,7 +29,7 @@ most (by area, among every sign in the render, POI or not); a box overlapping no
 - latency: wall time of each observe() call (ms), median and p95. With more than one worker each process runs its
   models on one thread, so the figure is a single-thread one.
 
-    python -m agent.perception_eval --views 300 --seed 0 --depth sim,stereo --workers 2 --out /tmp/perception-eval
+    python -m agent.app.eval.perception_eval --views 300 --seed 0 --depth sim,stereo --workers 2 --out /tmp/perception-eval
 """
 
 from __future__ import annotations
@@ -47,7 +47,11 @@ from typing import Any, Iterable, Iterator
 
 import numpy as np
 
-from agent.config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, ConfigError, RobotConfig, load_robot_config
+from agent.kernel.config_error import ConfigError
+
+from agent.config import RobotConfig
+
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
 
 DEPTH_SOURCES = ("sim", "stereo")
 MIN_VISIBLE_FRACTION = 0.5
@@ -90,7 +94,7 @@ class ViewEvaluator:
     """Renders views and runs perception on them; built once per process (its SimSetup holds the sessions)."""
 
     def __init__(self, cfg: RobotConfig, world) -> None:
-        from agent.dry_run import SimSetup
+        from agent.app.dry_run import SimSetup
         from mocks.stereo import StereoMatcher
 
         self.sim = SimSetup.build(cfg, world)
@@ -99,7 +103,7 @@ class ViewEvaluator:
         self.sim.perception.normals = None  # the facade normal is fitted to the depth around the sign
 
     def _depth_estimator(self, source: str):
-        from agent.assembly import make_depth_estimator
+        from agent.app.assembly import make_depth_estimator
 
         return make_depth_estimator(self.sim.cfg.with_overrides(depth_source=source), simulated=True)
 
@@ -451,7 +455,7 @@ def _progress(done: int, total: int, elapsed_s: float) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m agent.perception_eval", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m agent.app.eval.perception_eval", description=__doc__.split("\n")[0])
     p.add_argument("--views", type=int, default=300, help="grid node x heading views sampled (default 300)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--depth", default=",".join(DEPTH_SOURCES), help="comma list of: sim, stereo")

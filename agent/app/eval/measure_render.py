@@ -1,8 +1,8 @@
-"""Render-time benchmark (not a test): `python -m tests.mocks.bench_render [--frames N] [--stereo]`.
+"""Render-time benchmark (not a test): `python -m agent.app.eval.measure_render [--frames N] [--stereo]`.
 
 Renders 640 x 480 frames with depth, normals and sign views from the world's start nodes and headings, and prints
 the median and 95th percentile wall time per frame. Pin it to one core for the project's number:
-`OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 taskset -c 0 python -m tests.mocks.bench_render`.
+`OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 taskset -c 0 python -m agent.app.eval.measure_render`.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import time
 import cv2
 import numpy as np
 
-from agent.config import DEFAULT_WORLD
+from agent.app.robot_config import DEFAULT_WORLD
 from agent.kernel.interfaces import Intrinsics
 from mocks.renderer import Renderer
 from mocks.world import load_world

@@ -6,11 +6,11 @@ import math
 from pathlib import Path
 from typing import Any, Callable
 
-from agent.assembly import make_base
-from agent.devices import BASE_DRIVERS
+from agent.app.assembly import make_base
+from agent.app.devices import BASE_DRIVERS
 from agent.kernel.clock import RealClock
-from agent.config import load_robot_config
-from agent.consent import user_says_yes
+from agent.app.robot_config import load_robot_config
+from agent.app.consent import user_says_yes
 from agent.executor import ExecutionFault, Executor
 
 JOG_TURN_RAD = math.radians(10.0)

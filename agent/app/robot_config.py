@@ -1,0 +1,84 @@
+"""Robot config files: `configs/robots/*.yaml` -> the brain's `RobotConfig`, with each device's own section.
+
+The `camera:` and `base:` sections are the driver's own (`driver` picks which keys they have, from the registries in
+`agent.app.devices`), so a key of another device is an unknown key; `depth.sim_error` is the simulator's error model.
+Every mistake in a file is reported at once, a line each. `robot_config_schema()` is the JSON Schema for editors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import field
+from pathlib import Path
+from typing import Any
+
+from agent.app.devices import BASE_DRIVERS, CAMERA_DRIVERS
+from agent.config import DepthConfig, RobotConfig
+from agent.kernel.camera_config import PinholeCameraConfig
+from agent.kernel.config_error import ConfigError
+from agent.kernel.validation import build, choice_of, read_yaml, schema_of, section
+from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
+from mocks.sim_perception import SimDepthErrorConfig
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+ROBOT_CONFIG_DIR = REPO_ROOT / "configs" / "robots"
+WORLD_DIR = REPO_ROOT / "configs" / "worlds"
+DEFAULT_ROBOT_CONFIG = ROBOT_CONFIG_DIR / "sim.yaml"
+DEFAULT_WORLD = WORLD_DIR / "kwanjeong_sim.yaml"
+
+
+def display_path(path: Path) -> str:
+    """A path as a user would type it: relative to the working directory when it lies below it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
+@section
+class SimulatedDepthConfig(DepthConfig):
+    sim_error: SimDepthErrorConfig = field(default_factory=SimDepthErrorConfig)
+
+
+@section
+class RobotConfigFile(RobotConfig):
+    camera: choice_of(*(d.config for d in CAMERA_DRIVERS.values()))  # type: ignore[valid-type]
+    base: choice_of(*(d.config for d in BASE_DRIVERS.values()))  # type: ignore[valid-type]
+    depth: SimulatedDepthConfig = field(default_factory=SimulatedDepthConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.base.driver == "create2" and self.executor.rate_hz > CREATE2_MAX_RATE_HZ:
+            raise ValueError(f"executor.rate_hz {self.executor.rate_hz:g} is faster than the Create 2 streams its "
+                             f"sensors (every 15 ms): use at most {CREATE2_MAX_RATE_HZ:g}")
+        if self.depth.source == "stereo" and self.camera.driver == "opencv":
+            raise ValueError("depth.source 'stereo' needs a stereo camera (camera.driver 'oak' or 'sim')")
+
+
+def robot_config_schema() -> dict[str, Any]:
+    """The JSON Schema of a robot config file."""
+    schema = schema_of(RobotConfigFile)
+    schema["properties"].pop("source", None)  # set by the loader, not a key of the file
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", **schema, "title": "GOPE robot config"}
+
+
+def load_robot_config(path: str | Path) -> RobotConfigFile:
+    """Load and validate one robot config. Raises ConfigError naming file, key and value of every mistake."""
+    path = Path(path)
+    data = read_yaml(path)
+    if isinstance(data, dict) and "source" in data:
+        raise ConfigError(str(path), "source", data["source"], "unknown key (the loader sets it to the file)")
+    cfg = build(RobotConfigFile, {**data, "source": str(path)} if isinstance(data, dict) else data, str(path))
+    problems = []
+    camera = cfg.camera
+    if isinstance(camera, PinholeCameraConfig) and camera.calibration_file \
+            and not cfg.resolve(camera.calibration_file).is_file():
+        problems.append(ConfigError(str(path), "camera.calibration_file", camera.calibration_file,
+                                    f"file not found (looked at {cfg.resolve(camera.calibration_file)})"))
+    for i, poi in enumerate(cfg.pois):
+        for j, t in enumerate(poi.templates):
+            if not cfg.resolve(t).is_file():
+                problems.append(ConfigError(str(path), f"pois[{i}].templates[{j}]", t,
+                                            f"template image not found (looked at {cfg.resolve(t)})"))
+    if problems:
+        raise ConfigError.of(problems)
+    return cfg
