@@ -148,8 +148,8 @@ def cmd_dry_run(args: argparse.Namespace) -> int:
                      depth=args.depth, method=args.method, seed=args.seed, out_dir=args.out,
                      echo=None if args.json else print, base=args.base, fault=args.fault)
     if args.json:
-        _print_json(result)
-    return _outcome_status("dry-run", result, ("done",))
+        _print_json(result.as_dict())
+    return _outcome_status("dry-run", result.as_dict(), ("done",))
 
 
 def cmd_run(args: argparse.Namespace) -> int:

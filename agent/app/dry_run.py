@@ -25,6 +25,7 @@ from typing import Any, Callable, Iterator
 import cv2
 import numpy as np
 
+from agent.app.episode import EpisodeResult, pose_dict
 from agent.app.assembly import camera_intrinsics, make_base, make_depth_estimator, make_normal_estimator, make_perception
 from agent.kernel.clock import Clock, RealClock, SimClock
 from agent.kernel.config_error import ConfigError
@@ -127,7 +128,7 @@ def simulated_hardware(cfg: RobotConfig, start: tuple[float, float, float], seed
 def run_episode(sim: SimSetup, *, poi: str | None, start: tuple[float, float, float], seed: int,
                 options: AgentOptions = AgentOptions(), run_dir: Path | None = None,
                 echo: Callable[[str], None] | None = None,
-                hardware_hook: Callable[[Any, Camera], Camera] | None = None, fault: str | None = None) -> dict[str, Any]:
+                hardware_hook: Callable[[Any, Camera], Camera] | None = None, fault: str | None = None) -> EpisodeResult:
     """One start/POI pair: the agent on fresh hardware. Writes artefacts when `run_dir` is given.
 
     `hardware_hook(truth, camera)` may inject faults before the run and returns the camera to use (tests): `truth`
@@ -175,45 +176,40 @@ def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_di
             interrupted = exc
     result = _score(sim, ctx, hw.truth, start, seed, time.perf_counter() - wall0)
     if hw.fault is not None:
-        result["fault"] = hw.fault.report()
+        result.fault = hw.fault.report()
     if run_dir is not None:
-        result["run_dir"] = str(run_dir)
+        result.run_dir = str(run_dir)
         _write_artifacts(sim, run_dir, result, snapshots, plans, hw.truth, executor)
     if interrupted is not None:
         raise interrupted
     return result
 
 
-def _score(sim: SimSetup, ctx: AgentContext, base, start, seed: int, wall_s: float) -> dict[str, Any]:
+def _score(sim: SimSetup, ctx: AgentContext, base, start, seed: int, wall_s: float) -> EpisodeResult:
     cfg = sim.cfg
     bx, by, byaw = base.true_pose()
     cam_x, cam_y, _, cam_yaw = camera_world_pose(bx, by, byaw, cfg.camera.mount)
-    result: dict[str, Any] = {
-        "outcome": ctx.state.value, "reason": ctx.reason, "poi": ctx.target, "seed": seed,
-        "depth": cfg.depth.source, "method": cfg.planner.method, "states": ctx.states, "commands": ctx.commands,
-        "start_pose": _pose_dict(start), "final_pose": _pose_dict((bx, by, byaw)),
-        "final_camera_pose": _pose_dict((cam_x, cam_y, cam_yaw)),
-        "odometry_pose": list(ctx.executor.odometry.pose),
-        "optimal_viewpoint": None, "position_error_m": None, "heading_error_deg": None,
-        "poi_matched": False, "final_score": None, "relocalised_pose": None, "relocalisation_error_m": None,
-        "executions": [r.as_dict() for r in ctx.executions], "wall_time_s": round(wall_s, 3),
-        "base": cfg.base.driver, "executor_loop": ctx.executor.loop_stats.as_dict(),
-        "perception_ms": [sum(e["timings_ms"].values()) for e in ctx.log.events
-                          if e["event"] == "observation" and e.get("timings_ms")],
-        "collision": _collision(sim, base),
-    }
+    result = EpisodeResult(
+        outcome=ctx.state.value, reason=ctx.reason, poi=ctx.target, seed=seed, depth=cfg.depth.source,
+        method=cfg.planner.method, states=ctx.states, commands=ctx.commands, start_pose=pose_dict(start),
+        final_pose=pose_dict((bx, by, byaw)), final_camera_pose=pose_dict((cam_x, cam_y, cam_yaw)),
+        odometry_pose=list(ctx.executor.odometry.pose), executions=[r.as_dict() for r in ctx.executions],
+        wall_time_s=round(wall_s, 3), base=cfg.base.driver, executor_loop=ctx.executor.loop_stats.as_dict(),
+        perception_ms=[sum(e["timings_ms"].values()) for e in ctx.log.events
+                       if e["event"] == "observation" and e.get("timings_ms")],
+        collision=_collision(sim, base))
     if ctx.target in sim.pois:
         ox, oy, oyaw = sim.optimal_camera_pose(ctx.target)
-        result["optimal_viewpoint"] = _pose_dict((ox, oy, oyaw))
-        result["position_error_m"] = math.hypot(cam_x - ox, cam_y - oy)
-        result["heading_error_deg"] = abs(math.degrees(wrap_angle(cam_yaw - oyaw)))
+        result.optimal_viewpoint = pose_dict((ox, oy, oyaw))
+        result.position_error_m = math.hypot(cam_x - ox, cam_y - oy)
+        result.heading_error_deg = abs(math.degrees(wrap_angle(cam_yaw - oyaw)))
     last = ctx.sighting
     if last is not None and last.match is not None:
-        result["poi_matched"] = bool(last.found and last.match.score >= cfg.agent.accept_score)
-        result["final_score"] = last.match.score
+        result.poi_matched = bool(last.found and last.match.score >= cfg.agent.accept_score)
+        result.final_score = last.match.score
     if ctx.relocalised_pose is not None:
-        result["relocalised_pose"] = _pose_dict(ctx.relocalised_pose)
-        result["relocalisation_error_m"] = math.hypot(ctx.relocalised_pose[0] - bx, ctx.relocalised_pose[1] - by)
+        result.relocalised_pose = pose_dict(ctx.relocalised_pose)
+        result.relocalisation_error_m = math.hypot(ctx.relocalised_pose[0] - bx, ctx.relocalised_pose[1] - by)
     return result
 
 
@@ -230,11 +226,7 @@ def _collision(sim: SimSetup, base) -> dict[str, Any] | None:
     return {"obstacle": obstacle, "t_s": round(t, 3), "x": float(x), "y": float(y)}
 
 
-def _pose_dict(pose) -> dict[str, float]:
-    return {"x": float(pose[0]), "y": float(pose[1]), "yaw_deg": math.degrees(float(pose[2]))}
-
-
-def _write_artifacts(sim: SimSetup, run_dir: Path, result: dict[str, Any], snapshots: list[Snapshot],
+def _write_artifacts(sim: SimSetup, run_dir: Path, result: EpisodeResult, snapshots: list[Snapshot],
                      plans, base, executor: Executor) -> None:
     from mocks.map_view import MapView
 
@@ -243,29 +235,29 @@ def _write_artifacts(sim: SimSetup, run_dir: Path, result: dict[str, Any], snaps
     view = MapView(sim.world)
     img = view.draw()
     cfg = sim.cfg
-    if result["optimal_viewpoint"]:
-        ov = result["optimal_viewpoint"]
+    if result.optimal_viewpoint:
+        ov = result.optimal_viewpoint
         view.draw_pose(img, ov["x"], ov["y"], math.radians(ov["yaw_deg"]), (0, 160, 0), "optimal viewpoint")
     for pose, cmd in plans:  # planned: the camera path the command would give, from where it was planned
         points = [camera_world_pose(*p, cfg.camera.mount)[:2] for p in _path_waypoints(pose, cmd)]
         view.draw_path(img, points, (255, 120, 0))
     view.draw_path(img, [camera_world_pose(x, y, yaw, cfg.camera.mount)[:2] for _, x, y, yaw in base.trajectory],
                    (0, 0, 230))
-    if result["collision"]:
-        hit = result["collision"]
+    if result.collision:
+        hit = result.collision
         view.draw_cross(img, hit["x"], hit["y"], (0, 0, 255), f"drove into {hit['obstacle']}")
-    start = result["start_pose"]
+    start = result.start_pose
     view.draw_pose(img, start["x"], start["y"], math.radians(start["yaw_deg"]), (90, 90, 90), "start")
-    fin = result["final_pose"]
+    fin = result.final_pose
     view.draw_pose(img, fin["x"], fin["y"], math.radians(fin["yaw_deg"]), (0, 0, 230), "true")
     ox, oy, oyaw = _odometry_in_world(start, executor.odometry.pose)
     view.draw_pose(img, ox, oy, oyaw, (200, 0, 200), "odometry")
-    cam = result["final_camera_pose"]
+    cam = result.final_camera_pose
     view.draw_fov(img, cam["x"], cam["y"], math.radians(cam["yaw_deg"]), sim.intrinsics.horizontal_fov_rad, 6.0,
                   (0, 0, 230))
     _legend(img)
     cv2.imwrite(str(run_dir / "map.png"), img)
-    (run_dir / "result.json").write_text(json.dumps(result, indent=2))
+    (run_dir / "result.json").write_text(json.dumps(result.as_dict(), indent=2))
 
 
 def _path_waypoints(pose, cmd) -> list[tuple[float, float, float]]:
@@ -305,7 +297,7 @@ def on_base(cfg: RobotConfig, kind: str | None) -> RobotConfig:
 
 def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tuple[float, float, float] | None,
             depth: str | None, method: str | None, seed: int, out_dir: Path,
-            echo: Callable[[str], None] | None, base: str | None = None, fault: str | None = None) -> dict[str, Any]:
+            echo: Callable[[str], None] | None, base: str | None = None, fault: str | None = None) -> EpisodeResult:
     cfg = on_base(load_robot_config(config_path), base).with_overrides(depth_source=depth, method=method)
     world = load_world(world_path)
     if poi is not None and poi not in {s.name for s in world.pois()}:
@@ -321,19 +313,19 @@ def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tupl
         echo(f"base: the real {cfg.base.driver} driver on an emulated {cfg.base.driver} bus, in real time")
     result = run_episode(sim, poi=poi, start=start_pose, seed=seed, run_dir=run_dir, echo=echo, fault=fault)
     if echo:
-        for c in result["commands"]:
+        for c in result.commands:
             echo("guidance: " + c["text"])
-        err = result["position_error_m"]
-        echo(f"outcome: {result['outcome']}" + (f" ({result['reason']})" if result["reason"] else ""))
+        err = result.position_error_m
+        echo(f"outcome: {result.outcome}" + (f" ({result.reason})" if result.reason else ""))
         if err is not None:
-            echo(f"final camera {err:.2f} m and {result['heading_error_deg']:.1f}° from the optimal viewpoint")
-        if result["collision"]:
-            hit = result["collision"]
+            echo(f"final camera {err:.2f} m and {result.heading_error_deg:.1f}° from the optimal viewpoint")
+        if result.collision:
+            hit = result.collision
             echo(f"warning: the true path ran into {hit['obstacle']} at x {hit['x']:.2f} m, y {hit['y']:.2f} m "
                  f"(t = {hit['t_s']:.1f} s); the simulated base drives on through obstacles, a robot would not")
-        if result["relocalised_pose"]:
-            r = result["relocalised_pose"]
+        if result.relocalised_pose:
+            r = result.relocalised_pose
             echo(f"relocalised at x {r['x']:.2f} m, y {r['y']:.2f} m, yaw {r['yaw_deg']:.1f}° "
-                 f"(error {result['relocalisation_error_m']:.2f} m)")
+                 f"(error {result.relocalisation_error_m:.2f} m)")
         echo(f"run folder: {run_dir}")
     return result

@@ -57,15 +57,15 @@ def _run(sim, start, hw, tmp_path=None, **kw):
 def test_reaches_the_viewpoint_through_every_state(sim, tmp_path):
     hw = Hardware()
     result = _run(sim, FACING_CU, hw, tmp_path)
-    assert result["outcome"] == "done", result["reason"]
-    assert result["collision"] is None
-    assert result["states"] == ["lost", "search", "centralize", "plan", "execute", "verify", "done"]
-    assert result["position_error_m"] < 0.5 and result["heading_error_deg"] < 5
-    assert result["poi_matched"] and result["relocalisation_error_m"] < 0.3
+    assert result.outcome == "done", result.reason
+    assert result.collision is None
+    assert result.states == ["lost", "search", "centralize", "plan", "execute", "verify", "done"]
+    assert result.position_error_m < 0.5 and result.heading_error_deg < 5
+    assert result.poi_matched and result.relocalisation_error_m < 0.3
     hw.assert_stopped()
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     transitions = [(e["source"], e["target"]) for e in events if e["event"] == "transition"]
-    assert transitions == list(zip(result["states"], result["states"][1:]))
+    assert transitions == list(zip(result.states, result.states[1:]))
     assert events[-1]["event"] == "safe_stop" and events[-1]["outcome"] == "done"
     for name in ("start.png", "centred.png", "final.png", "map.png", "result.json"):
         assert (tmp_path / name).stat().st_size > 1000, name
@@ -74,11 +74,11 @@ def test_reaches_the_viewpoint_through_every_state(sim, tmp_path):
 def test_search_rotates_in_steps_until_the_poi_is_in_view(sim):
     hw = Hardware()
     result = _run(sim, FACING_AWAY, hw)
-    assert result["outcome"] == "done", result["reason"]
-    rotations = [p for e in result["executions"] for p in e["primitives"]]
+    assert result.outcome == "done", result.reason
+    rotations = [p for e in result.executions for p in e["primitives"]]
     assert rotations, "the path was executed"
     # Each search step is one 30° rotation (config agent.search_step_deg); at least three to turn around.
-    assert result["states"][:3] == ["lost", "search", "centralize"]
+    assert result.states[:3] == ["lost", "search", "centralize"]
     hw.assert_stopped()
 
 
@@ -87,10 +87,10 @@ def test_search_finding_nothing_fails_after_a_full_turn(sim, thorough, tmp_path)
     cfg = _with_config(sim, agent=dataclasses.replace(sim.cfg.agent, thorough_search=thorough))
     hw = Hardware(lambda base, camera: camera.blackout_after(0))
     result = _run(cfg, FACING_CU, hw, tmp_path)
-    assert result["outcome"] == "failed"
-    assert "not found after a full turn (12 views)" in result["reason"]
+    assert result.outcome == "failed"
+    assert "not found after a full turn (12 views)" in result.reason
     turns = 2 if thorough else 1  # the thorough turn looks again at every scale over the whole frame
-    assert result["states"] == ["lost"] + ["search"] * turns + ["failed"]
+    assert result.states == ["lost"] + ["search"] * turns + ["failed"]
     assert hw.camera.reads == 12 * turns
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert sum(e["event"] == "thorough" for e in events) == (1 if thorough else 0)
@@ -104,16 +104,16 @@ def test_search_finding_nothing_fails_after_a_full_turn(sim, thorough, tmp_path)
 def test_poi_lost_after_centring_goes_back_to_search(sim):
     hw = Hardware(lambda base, camera: camera.blackout_after(1))  # the first view sees CU, later ones nothing
     result = _run(sim, FACING_CU, hw)
-    assert result["states"][:4] == ["lost", "search", "centralize", "search"]
-    assert result["outcome"] == "failed" and "not found" in result["reason"]
+    assert result.states[:4] == ["lost", "search", "centralize", "search"]
+    assert result.outcome == "failed" and "not found" in result.reason
     hw.assert_stopped()
 
 
 def test_after_losing_the_poi_to_centring_the_next_find_plans_from_the_off_centre_view(sim, tmp_path):
     hw = Hardware(lambda base, camera: camera.blackout_after(1, until=2))  # only the view after centring is dark
     result = _run(sim, FACING_CU, hw, tmp_path)
-    assert result["states"][:6] == ["lost", "search", "centralize", "search", "centralize", "plan"]
-    assert result["outcome"] == "done", result["reason"]
+    assert result.states[:6] == ["lost", "search", "centralize", "search", "centralize", "plan"]
+    assert result.outcome == "done", result.reason
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert any("centring skipped" in e.get("message", "") for e in events)
     hw.assert_stopped()
@@ -138,10 +138,10 @@ def _with_config(sim: SimSetup, **sections) -> SimSetup:
 def test_verify_replans_when_the_drive_goes_wrong(sloppy_sim):
     hw = Hardware()
     result = _run(sloppy_sim, FACING_CU, hw, seed=5)
-    assert result["states"].count("plan") >= 2, result["states"]
-    assert "verify" in result["states"][:result["states"].index("plan", 4)]
-    assert result["outcome"] == "done", result["reason"]
-    assert len(result["commands"]) >= 2
+    assert result.states.count("plan") >= 2, result.states
+    assert "verify" in result.states[:result.states.index("plan", 4)]
+    assert result.outcome == "done", result.reason
+    assert len(result.commands) >= 2
     hw.assert_stopped()
 
 
@@ -149,9 +149,9 @@ def test_a_plan_longer_than_the_drive_limit_ends_the_run_without_moving_off(sim)
     capped = _with_config(sim, executor=dataclasses.replace(sim.cfg.executor, max_drive_m=0.5))
     hw = Hardware()
     result = _run(capped, FACING_CU, hw)
-    assert result["outcome"] == "failed" and result["states"][-2:] == ["execute", "failed"], result["states"]
-    assert "execution fault (limit)" in result["reason"] and "executor.max_drive_m (0.5 m)" in result["reason"]
-    assert result["commands"][0]["distance_m"] > 0.5
+    assert result.outcome == "failed" and result.states[-2:] == ["execute", "failed"], result.states
+    assert "execution fault (limit)" in result.reason and "executor.max_drive_m (0.5 m)" in result.reason
+    assert result.commands[0]["distance_m"] > 0.5
     hw.assert_stopped()
 
 
@@ -161,21 +161,21 @@ def test_a_doubtful_normal_is_measured_again_from_the_line_of_sight(sim, tmp_pat
     result = _run(doubting, FACING_CU, hw, tmp_path)
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert sum(e["event"] == "doubtful_normal" for e in events) == 1
-    leg, *rest = result["commands"]
+    leg, *rest = result.commands
     assert abs(leg["turn1_deg"] + leg["turn2_deg"]) < 1.0 and leg["distance_m"] >= 1.0  # straight at the sign
     assert rest, "the viewpoint is planned again from the end of the leg"
-    assert result["outcome"] == "done", result["reason"]
-    assert result["position_error_m"] < 0.5 and result["heading_error_deg"] < 5
+    assert result.outcome == "done", result.reason
+    assert result.position_error_m < 0.5 and result.heading_error_deg < 5
     hw.assert_stopped()
     plain = _run(sim, FACING_CU, Hardware())
-    assert plain["commands"][0]["distance_m"] != pytest.approx(leg["distance_m"], abs=0.05)
+    assert plain.commands[0]["distance_m"] != pytest.approx(leg["distance_m"], abs=0.05)
 
 
 def test_refinement_off_reports_the_unverified_view(sloppy_sim):
     hw = Hardware()
     result = _run(sloppy_sim, FACING_CU, hw, seed=5, options=AgentOptions(refine=False))
-    assert result["states"][-2:] == ["verify", "failed"]
-    assert "view not verified" in result["reason"]
+    assert result.states[-2:] == ["verify", "failed"]
+    assert "view not verified" in result.reason
     hw.assert_stopped()
 
 
@@ -183,8 +183,8 @@ def test_refinement_off_reports_the_unverified_view(sloppy_sim):
 def test_an_executor_fault_ends_failed_with_the_base_stopped(sim, fault):
     hw = Hardware(lambda base, camera: base.inject_fault(fault, wheel="left"))
     result = _run(sim, FACING_CU, hw)
-    assert result["outcome"] == "failed"
-    assert result["reason"].startswith("execution fault (stall)"), result["reason"]
+    assert result.outcome == "failed"
+    assert result.reason.startswith("execution fault (stall)"), result.reason
     hw.assert_stopped()
 
 
@@ -201,7 +201,7 @@ def test_ctrl_c_mid_run_stops_the_base_and_propagates(sim, tmp_path):
 def test_an_unexpected_error_ends_failed_with_the_base_stopped_and_its_traceback_logged(sim, tmp_path):
     hw = Hardware(lambda base, camera: camera.raise_after(1, OSError("camera cable pulled")))
     result = _run(sim, FACING_CU, hw, tmp_path)
-    assert result["outcome"] == "failed" and result["reason"] == "OSError: camera cable pulled"
+    assert result.outcome == "failed" and result.reason == "OSError: camera cable pulled"
     hw.assert_stopped()
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert events[-1]["event"] == "safe_stop" and events[-1]["outcome"] == "failed"
@@ -215,7 +215,7 @@ def test_a_safe_stop_that_fails_is_logged_last_and_never_raises(sim, tmp_path):
         base.close = lambda: None  # and a driver's close after a reported fault is quiet
         return camera
     result = _run(sim, FACING_CU, Hardware(port_gone), tmp_path)
-    assert result["outcome"] == "failed"
+    assert result.outcome == "failed"
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert events[-1]["event"] == "safe_stop_failed" and "vanished" in events[-1]["reason"]
 
@@ -223,13 +223,13 @@ def test_a_safe_stop_that_fails_is_logged_last_and_never_raises(sim, tmp_path):
 def test_unknown_target_fails_in_lost(sim):
     hw = Hardware()
     result = run_episode(sim, poi="Nowhere", start=FACING_CU, seed=0, hardware_hook=hw)
-    assert result["states"] == ["lost", "failed"] and "unknown POI 'Nowhere'" in result["reason"]
+    assert result.states == ["lost", "failed"] and "unknown POI 'Nowhere'" in result.reason
     hw.assert_stopped()
 
 
 def test_nearest_poi_is_chosen_when_none_is_named(sim):
     result = run_episode(sim, poi=None, start=FACING_CU, seed=0)
-    assert result["poi"] == "CU" and result["outcome"] == "done", result["reason"]
+    assert result.poi == "CU" and result.outcome == "done", result.reason
 
 
 @pytest.mark.parametrize("facade_deg, bearing_deg", [(0, 0), (10, 0), (-25, 5), (30, -20)])
@@ -289,8 +289,8 @@ def test_a_drive_through_an_obstacle_is_reported_where_it_happened(tmp_path):
     kerb_sim = SimSetup.build(load_robot_config(DEFAULT_ROBOT_CONFIG), load_world(path))
     hw = Hardware()
     result = _run(kerb_sim, FACING_CU, hw, tmp_path / "run")
-    hit = result["collision"]
-    assert hit is not None and hit["obstacle"] == "kerb block", result["commands"]
+    hit = result.collision
+    assert hit is not None and hit["obstacle"] == "kerb block", result.commands
     corner_reach = 0.4 * math.sqrt(2) + kerb_sim.cfg.base.wheel_separation_m / 2  # farthest a touching centre lies
     assert math.hypot(hit["x"] - 4.8, hit["y"] - 2.6) <= corner_reach + 0.02
     assert json.loads((tmp_path / "run" / "result.json").read_text())["collision"] == hit
@@ -306,7 +306,7 @@ def test_a_sign_that_reads_as_another_poi_is_not_approached(tmp_path, gs25_is_po
                          run_dir=tmp_path / "run")
     events = [json.loads(line) for line in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
     approached = [e["candidate"] for e in events if e["event"] == "approach"]
-    assert result["outcome"] == "failed" and "not found" in result["reason"]
+    assert result.outcome == "failed" and "not found" in result.reason
     if gs25_is_poi:
         assert approached == []
     else:  # the control: the same view with GS25 unknown is worth a closer look, from the candidate's viewpoint

@@ -282,9 +282,9 @@ def test_small_run_pairs_match_episodes_run_directly(small_run):
         s = r["start_pose"]
         direct = run_episode(sim, poi=r["poi"], start=(s["x"], s["y"], math.radians(s["yaw_deg"])),
                              seed=SEED + r["pair"], options=AgentOptions(refine=True))
-        assert direct["states"] == r["states"]
-        assert direct["position_error_m"] == pytest.approx(r["position_error_m"], abs=1e-9)
-        assert direct["final_score"] == r["final_score"]
+        assert direct.states == r["states"]
+        assert direct.position_error_m == pytest.approx(r["position_error_m"], abs=1e-9)
+        assert direct.final_score == r["final_score"]
 
 
 def test_small_run_writes_report_files_and_caches_the_views(small_run):

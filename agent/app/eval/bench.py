@@ -40,6 +40,7 @@ from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
+from agent.app.episode import EpisodeResult
 from agent.app.eval import bench_report
 from agent.kernel.config_error import ConfigError
 from agent.config import RobotConfig
@@ -333,26 +334,19 @@ class _Worker:
         try:
             result = run_episode(sim, poi=pair.poi, start=pair.start, seed=seed, options=variant.options)
         except Exception as exc:  # a crash is this pair's result, not the end of the benchmark
-            result = _crashed(pair, seed, variant, exc)
+            result = EpisodeResult.crashed(exc, poi=pair.poi, seed=seed, depth=variant.depth, method=variant.method,
+                                           start=pair.start)
         return _compact(result) | {"pair": pair.index, "node": pair.node, "heading": pair.heading,
                                    "start_visible_fraction": pair.visible_fraction,
                                    "perception_step_ms": list(latency.samples),
                                    "cpu_time_s": time.process_time() - cpu0}
 
 
-def _crashed(pair: Pair, seed: int, variant: Variant, exc: Exception) -> dict[str, Any]:
-    return {"outcome": "error", "reason": f"{type(exc).__name__}: {exc}", "poi": pair.poi, "seed": seed,
-            "depth": variant.depth, "method": variant.method, "states": [], "commands": [],
-            "start_pose": {"x": pair.start[0], "y": pair.start[1], "yaw_deg": math.degrees(pair.start[2])},
-            "final_camera_pose": None, "position_error_m": None, "heading_error_deg": None, "poi_matched": False,
-            "final_score": None, "relocalisation_error_m": None, "executions": [], "wall_time_s": None}
-
-
-def _compact(result: dict[str, Any]) -> dict[str, Any]:
+def _compact(result: EpisodeResult) -> dict[str, Any]:
     """The episode's result with each execution reduced to its outcome and timing (no per-primitive detail)."""
     keep = ("ok", "fault", "duration_s", "cycles", "loop_rate_hz", "overruns")
-    out = {k: v for k, v in result.items() if k not in ("perception_ms", "run_dir")}
-    out["executions"] = [{k: e.get(k) for k in keep} for e in result.get("executions", [])]
+    out = {k: v for k, v in result.as_dict().items() if k not in ("perception_ms", "run_dir")}
+    out["executions"] = [{k: e.get(k) for k in keep} for e in result.executions]
     return out
 
 

@@ -32,7 +32,7 @@ def _episode(args: tuple[str, str, int]) -> dict:
         _SIM[(method, depth)] = SimSetup.build(cfg, load_world(DEFAULT_WORLD))
     sim = _SIM[(method, depth)]
     r = run_episode(sim, poi=None, start=default_start(sim.world, seed), seed=seed)
-    return {k: r[k] for k in ("outcome", "reason", "poi", "position_error_m", "heading_error_deg")} | {
+    return {k: getattr(r, k) for k in ("outcome", "reason", "poi", "position_error_m", "heading_error_deg")} | {
         "method": method, "seed": seed}
 
 
