@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import subprocess
 import sys
@@ -136,3 +137,48 @@ def test_cli_config_check_ok_and_bad(tmp_path):
     assert res.returncode == 2
     assert "base.max_linear_m_s = -1" in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_create2_config_with_a_dynamixel_key_names_the_key(tmp_path):
+    data = yaml.safe_load((ROBOT_CONFIG_DIR / "create2_oak.yaml").read_text())
+    data["base"]["watchdog_ms"] = 100
+    path = tmp_path / "robot.yaml"
+    path.write_text(yaml.safe_dump(data))
+    res = _gope("config", "check", str(path))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+    assert f"{path}: base.watchdog_ms = 100: not a key of the create2 driver" in res.stderr
+
+
+def test_a_file_with_four_mistakes_reports_all_four(tmp_path):
+    path = tmp_path / "four.yaml"
+    path.write_text("name: four\n"
+                    "camera: {driver: oak, width: 640, height: 480, fx: 500}\n"
+                    "base: {driver: create2, port: /dev/ttyUSB0, left_id: 3, max_linear_m_s: 0.3, "
+                    "max_angular_rad_s: 2.0}\n"
+                    "executor: {rate_hz: fast}\n"
+                    "planner: {method: exakt}\n")
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(path)
+    keys = [p.key for p in info.value.problems]
+    assert keys == ["camera.fx", "base.left_id", "executor.rate_hz", "planner.method"]
+    lines = str(info.value).splitlines()
+    assert len(lines) == 4 and all(line.startswith(f"{path}: ") for line in lines)
+    assert "not a key of the oak driver" in lines[0] and "not a key of the create2 driver" in lines[1]
+    assert "expected a number" in lines[2] and "did you mean 'exact'" in lines[3]
+    res = _gope("config", "check", str(path))
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 4 and "Traceback" not in res.stderr
+
+
+def test_config_schema_is_json_schema_with_a_section_per_driver():
+    res = _gope("config", "schema")
+    assert res.returncode == 0
+    schema = json.loads(res.stdout)
+    assert schema["$schema"].startswith("https://json-schema.org/") and schema["additionalProperties"] is False
+    base = schema["properties"]["base"]
+    assert base["discriminator"]["propertyName"] == "driver"
+    assert set(base["discriminator"]["mapping"]) == {"sim", "dynamixel", "create2"}
+    assert set(schema["properties"]["camera"]["discriminator"]["mapping"]) == {"sim", "opencv", "oak"}
+    create2 = schema["$defs"]["Create2BaseConfig"]
+    assert "watchdog_ms" not in create2["properties"] and create2["additionalProperties"] is False
+    assert "source" not in schema["properties"]  # set by the loader
