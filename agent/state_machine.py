@@ -192,10 +192,10 @@ class Agent:
         frame = ctx.last_frame = ctx.camera.read()
         sighting = ctx.perception.observe(frame, ctx.poi, thorough=ctx.thorough)
         ctx.sighting = sighting
-        ctx.log.event("observation", found=sighting.found, reason=sighting.reason,
-                      score=sighting.match.score if sighting.match else None,
+        ctx.log.event("observation", poi=ctx.target, thorough=ctx.thorough, found=sighting.found,
+                      reason=sighting.reason, score=sighting.match.score if sighting.match else None,
                       text=sighting.match.text if sighting.match else None,
-                      observation=_observation_dict(sighting.observation), confidence=sighting.confidence,
+                      observation=observation_dict(sighting.observation), confidence=sighting.confidence,
                       normal_confidence=sighting.details.get("normal_confidence"), timings_ms=sighting.timings_ms)
         if label and ctx.on_snapshot is not None:
             ctx.on_snapshot(Snapshot(label, frame, sighting))
@@ -522,7 +522,7 @@ def _ablate(cmd: PathCommand, options: AgentOptions, center_turn: float) -> Path
     return replace(cmd, center_turn=center_turn, turn1=turn1, distance=distance, turn2=turn2)
 
 
-def _observation_dict(obs: PoiObservation | None) -> dict[str, Any] | None:
+def observation_dict(obs: PoiObservation | None) -> dict[str, Any] | None:
     if obs is None:
         return None
     return {"bearing_deg": math.degrees(obs.bearing), "z_depth_m": obs.z_depth,

@@ -74,6 +74,22 @@ def cmd_config_schema(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- gope replay -------------------------------------------------------------------------------------------------
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from agent.app.replay import replay
+
+    result = replay(args.run_dir, config_path=args.config, world_path=args.world,
+                    progress=None if args.json else print)
+    if args.json:
+        _print_json(result)
+    else:
+        changed = ", ".join(f"{k} {n}" for k, n in result["changed"].items() if n) or "nothing"
+        print(f"{result['replayed']} of {result['observations']} observations replayed on {result['frames']} "
+              f"recorded frames: {result['identical']} identical; changed: {changed}")
+    return 0
+
+
 # --- gope plan ---------------------------------------------------------------------------------------------------
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -146,7 +162,8 @@ def cmd_dry_run(args: argparse.Namespace) -> int:
     start = _floats(args.start, 3, "--start") if args.start else None
     result = dry_run(config_path=args.config, world_path=args.world, poi=args.poi, start=start,
                      depth=args.depth, method=args.method, seed=args.seed, out_dir=args.out,
-                     echo=None if args.json else print, base=args.base, fault=args.fault)
+                     echo=None if args.json else print, base=args.base, fault=args.fault,
+                     record=not args.no_record)
     if args.json:
         _print_json(result.as_dict())
     return _outcome_status("dry-run", result.as_dict(), ("done",))
@@ -156,7 +173,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from agent.app.real_run import real_run
 
     result = real_run(config_path=args.config, poi=args.poi, assume_yes=args.yes, dry_plan=args.dry_plan,
-                      out_dir=args.out, echo=None if args.json else print, ask=_ask)
+                      out_dir=args.out, echo=None if args.json else print, ask=_ask, record=not args.no_record)
     if args.json:
         _print_json(result)
     return _outcome_status("run", result, ("done", "planned"))
@@ -305,6 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "dynamixel / create2: hardware in the loop, the real driver and executor on a byte-level "
                         "emulator in real time (a config without that base borrows the shipped TurtleBot3 / "
                         "Create 2 base section)")
+    d.add_argument("--no-record", action="store_true",
+                   help="do not write run.mcap (every frame, odometry, command and event of the run, for Foxglove, "
+                        "ros2 bag play and `gope replay`)")
     d.add_argument("--fault", default=None, metavar="KIND",
                    help="with --base dynamixel|create2: inject a fault once the robot drives forward and report "
                         "how fast the wheels stood still. Device: drop-replies, bad-crc, vanish, stall, "
@@ -315,6 +335,17 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(d, "one JSON object on stdout")
     d.set_defaults(func=cmd_dry_run)
 
+    rp = sub.add_parser("replay", help="run perception again on a recorded dry-run's frames",
+                        description="Perception on the frames of RUN_DIR/run.mcap, frame by frame beside what the run "
+                                    "measured (match, score, bearing, z-depth, normal, height ratio), and what "
+                                    "changed. With the run's own config the numbers are the same; give --config to "
+                                    "see what a changed setting would have done, without driving again.")
+    rp.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run folder holding run.mcap")
+    rp.add_argument("--config", type=Path, default=None, help="robot config to replay with (default: the run's)")
+    _world_option(rp, DEFAULT_WORLD)
+    _json_option(rp)
+    rp.set_defaults(func=cmd_replay)
+
     r = sub.add_parser("run", help="run the agent on the real robot",
                        description="Runs the agent on the drivers named in the config. The robot moves only "
                                    "after you confirm (or pass --yes).")
@@ -324,6 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--dry-plan", action="store_true", help="observe and print the command, never move")
     _out_option(r, Path("runs"), "parent folder of the run folder")
     _json_option(r, "one JSON object on stdout")
+    r.add_argument("--no-record", action="store_true", help="do not write run.mcap (frames, odometry, commands, "
+                                                          "events; for Foxglove and ros2 bag play)")
     r.set_defaults(func=cmd_run)
 
     h = sub.add_parser("hw", help="hardware bring-up")

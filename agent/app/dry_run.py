@@ -26,6 +26,8 @@ import cv2
 import numpy as np
 
 from agent.app.episode import EpisodeResult, pose_dict
+from agent.app.record_run import (RecordingBase, RecordingCamera, planned_poses, record_events, recorder_for,
+                                  recording_report)
 from agent.app.assembly import camera_intrinsics, make_base, make_depth_estimator, make_normal_estimator, make_perception
 from agent.kernel.clock import Clock, RealClock, SimClock
 from agent.kernel.config_error import ConfigError
@@ -33,8 +35,8 @@ from agent.config import RobotConfig
 from agent.app.robot_config import ROBOT_CONFIG_DIR, load_robot_config
 from agent.app.devices import BASE_DRIVERS
 from agent.executor import Executor
-from agent.geometry import apply_path
 from agent.kernel.poses import compose, wrap_angle
+from agent.kernel.wheel_base import DiffDrive
 from agent.perception.pipeline import Perception, PoiSpec, annotate
 from agent.kernel.run_log import RunLog
 from agent.state_machine import Agent, AgentContext, AgentOptions, Snapshot
@@ -128,7 +130,8 @@ def simulated_hardware(cfg: RobotConfig, start: tuple[float, float, float], seed
 def run_episode(sim: SimSetup, *, poi: str | None, start: tuple[float, float, float], seed: int,
                 options: AgentOptions = AgentOptions(), run_dir: Path | None = None,
                 echo: Callable[[str], None] | None = None,
-                hardware_hook: Callable[[Any, Camera], Camera] | None = None, fault: str | None = None) -> EpisodeResult:
+                hardware_hook: Callable[[Any, Camera], Camera] | None = None, fault: str | None = None,
+                record: bool = True) -> EpisodeResult:
     """One start/POI pair: the agent on fresh hardware. Writes artefacts when `run_dir` is given.
 
     `hardware_hook(truth, camera)` may inject faults before the run and returns the camera to use (tests): `truth`
@@ -138,11 +141,12 @@ def run_episode(sim: SimSetup, *, poi: str | None, start: tuple[float, float, fl
         raise ConfigError("--start", "", [round(v, 3) for v in start], "outside the world's walkable area")
     with simulated_hardware(sim.cfg, start, seed, fault) as hw:
         return _run_on(sim, hw, poi=poi, start=start, seed=seed, options=options, run_dir=run_dir, echo=echo,
-                       hardware_hook=hardware_hook)
+                       hardware_hook=hardware_hook, record=record)
 
 
-def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_dir, echo, hardware_hook):
+def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_dir, echo, hardware_hook, record):
     cfg, clock, base = hw.cfg, hw.clock, hw.base
+    recorder = recorder_for(run_dir, record, cfg.camera.mount, real_time=isinstance(clock, RealClock))
     if cfg.depth.source == "stereo":
         camera = MockStereoCamera(sim.renderer, hw.truth.true_pose, cfg.camera.mount, clock,
                                   baseline_m=cfg.camera.stereo_baseline_m, seed=seed)
@@ -150,6 +154,9 @@ def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_di
         camera = MockCamera(sim.renderer, hw.truth.true_pose, cfg.camera.mount, clock, seed=seed)
     if hardware_hook is not None:
         camera = hardware_hook(hw.truth, camera)
+    if recorder is not None:
+        camera = RecordingCamera(camera, recorder)
+        base = RecordingBase(base, recorder, DiffDrive.from_config(cfg.base), clock.now, hw.truth.true_pose)
     sim.perception.depth = make_depth_estimator(cfg, simulated=True, seed=seed)
     sim.perception.normals = make_normal_estimator(cfg, simulated=True, seed=seed)
     rng = np.random.default_rng(seed)
@@ -160,13 +167,15 @@ def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_di
     wall0 = time.perf_counter()
     with RunLog(run_dir / "events.jsonl" if run_dir else None, clock.now, echo) as log, base, camera:
         log.event("start", true_pose=start, poi=poi, seed=seed, depth=cfg.depth.source, method=cfg.planner.method,
-                  base=cfg.base.driver)
+                  base=cfg.base.driver, config=cfg.source, world=sim.world.name)
         executor = Executor.from_config(base, clock, cfg)
         ctx = AgentContext(cfg=cfg, camera=camera, base=base, executor=executor, perception=sim.perception,
                            pois=sim.pois, log=log, target=poi, prior_pose=prior, map_poses=sim.map_poses,
                            options=options, on_snapshot=snapshots.append)
         log.listeners.append(lambda e: plans.append((hw.truth.true_pose(), ctx.plan)) if e["event"] == "plan"
                              else None)
+        if recorder is not None:
+            record_events(log, recorder, ctx, base)
         if hw.fault is not None:
             log.listeners.append(lambda e: hw.fault.arm() if e.get("target") == "execute" else None)
         interrupted: KeyboardInterrupt | None = None
@@ -174,9 +183,14 @@ def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_di
             Agent(ctx).run()
         except KeyboardInterrupt as exc:
             interrupted = exc
+        finally:
+            if recorder is not None:
+                recorder.close()
     result = _score(sim, ctx, hw.truth, start, seed, time.perf_counter() - wall0)
     if hw.fault is not None:
         result.fault = hw.fault.report()
+    if recorder is not None:
+        result.recording = recording_report(recorder)
     if run_dir is not None:
         result.run_dir = str(run_dir)
         _write_artifacts(sim, run_dir, result, snapshots, plans, hw.truth, executor)
@@ -239,7 +253,7 @@ def _write_artifacts(sim: SimSetup, run_dir: Path, result: EpisodeResult, snapsh
         ov = result.optimal_viewpoint
         view.draw_pose(img, ov["x"], ov["y"], math.radians(ov["yaw_deg"]), (0, 160, 0), "optimal viewpoint")
     for pose, cmd in plans:  # planned: the camera path the command would give, from where it was planned
-        points = [camera_world_pose(*p, cfg.camera.mount)[:2] for p in _path_waypoints(pose, cmd)]
+        points = [camera_world_pose(*p, cfg.camera.mount)[:2] for p in planned_poses(pose, cmd)]
         view.draw_path(img, points, (255, 120, 0))
     view.draw_path(img, [camera_world_pose(x, y, yaw, cfg.camera.mount)[:2] for _, x, y, yaw in base.trajectory],
                    (0, 0, 230))
@@ -258,16 +272,6 @@ def _write_artifacts(sim: SimSetup, run_dir: Path, result: EpisodeResult, snapsh
     _legend(img)
     cv2.imwrite(str(run_dir / "map.png"), img)
     (run_dir / "result.json").write_text(json.dumps(result.as_dict(), indent=2))
-
-
-def _path_waypoints(pose, cmd) -> list[tuple[float, float, float]]:
-    """Base poses along turn1 / drive / turn2 (the centring turn was already done when the path was planned)."""
-    from dataclasses import replace
-
-    x, y, yaw = pose
-    after_turn = (x, y, yaw + cmd.turn1)
-    end = apply_path(pose, replace(cmd, center_turn=0.0, turn2=0.0))
-    return [pose, after_turn, end]
 
 
 def _odometry_in_world(start: dict[str, float], odom: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -297,7 +301,8 @@ def on_base(cfg: RobotConfig, kind: str | None) -> RobotConfig:
 
 def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tuple[float, float, float] | None,
             depth: str | None, method: str | None, seed: int, out_dir: Path,
-            echo: Callable[[str], None] | None, base: str | None = None, fault: str | None = None) -> EpisodeResult:
+            echo: Callable[[str], None] | None, base: str | None = None, fault: str | None = None,
+            record: bool = True) -> EpisodeResult:
     cfg = on_base(load_robot_config(config_path), base).with_overrides(depth_source=depth, method=method)
     world = load_world(world_path)
     if poi is not None and poi not in {s.name for s in world.pois()}:
@@ -311,7 +316,8 @@ def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tupl
     run_dir.mkdir(parents=True, exist_ok=True)
     if echo and BASE_DRIVERS[cfg.base.driver].emulate is not None:
         echo(f"base: the real {cfg.base.driver} driver on an emulated {cfg.base.driver} bus, in real time")
-    result = run_episode(sim, poi=poi, start=start_pose, seed=seed, run_dir=run_dir, echo=echo, fault=fault)
+    result = run_episode(sim, poi=poi, start=start_pose, seed=seed, run_dir=run_dir, echo=echo, fault=fault,
+                         record=record)
     if echo:
         for c in result.commands:
             echo("guidance: " + c["text"])

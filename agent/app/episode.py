@@ -47,6 +47,7 @@ class EpisodeResult:
     collision: dict[str, Any] | None = None  # where the true path first ran into an obstacle
     fault: dict[str, Any] | None = None  # the injected fault's report (`--fault`)
     run_dir: str | None = None
+    recording: dict[str, Any] | None = None  # run.mcap: bytes, messages dropped, size cap reached
 
     @classmethod
     def crashed(cls, exc: Exception, *, poi: str, seed: int, depth: str, method: str,
@@ -55,9 +56,9 @@ class EpisodeResult:
         return cls("error", f"{type(exc).__name__}: {exc}", poi, seed, depth, method, start_pose=pose_dict(start))
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain JSON-ready data; the fault and run folder only where there is one."""
+        """Plain JSON-ready data; the fault, run folder and recording only where there is one."""
         out = dataclasses.asdict(self)
-        for key in ("fault", "run_dir"):
+        for key in ("fault", "run_dir", "recording"):
             if out[key] is None:
                 del out[key]
         return out

@@ -10,8 +10,11 @@ from typing import Any, Callable
 
 import cv2
 
+from agent.app.record_run import (RecordingBase, RecordingCamera, record_events, recorder_for,
+                                  recording_report)
 from agent.app.assembly import make_base, make_camera, make_perception
 from agent.kernel.clock import RealClock
+from agent.kernel.wheel_base import DiffDrive
 from agent.kernel.config_error import ConfigError
 from agent.config import RobotConfig
 from agent.app.robot_config import load_robot_config
@@ -46,7 +49,7 @@ def _confirm(cfg: RobotConfig, ask: Callable[[str], str]) -> bool:
 
 
 def real_run(*, config_path: Path, poi: str, assume_yes: bool, dry_plan: bool, out_dir: Path,
-             echo: Callable[[str], None] | None, ask: Callable[[str], str]) -> dict[str, Any]:
+             echo: Callable[[str], None] | None, ask: Callable[[str], str], record: bool = True) -> dict[str, Any]:
     cfg = load_robot_config(config_path)
     pois, map_poses = poi_specs_from_config(cfg)
     if poi not in pois:
@@ -77,11 +80,20 @@ def real_run(*, config_path: Path, poi: str, assume_yes: bool, dry_plan: bool, o
     snapshots: list[Snapshot] = []
     result: dict[str, Any] = {"outcome": "failed", "reason": "the run did not start", "run_dir": str(run_dir)}
     ctx: AgentContext | None = None
+    recorder = recorder_for(run_dir, record, cfg.camera.mount, real_time=True)
     try:
-        with RunLog(run_dir / "events.jsonl", clock.now, echo) as log, camera, make_base(cfg, clock) as base:
+        base = make_base(cfg, clock)
+        if recorder is not None:
+            camera = RecordingCamera(camera, recorder)
+            base = RecordingBase(base, recorder, DiffDrive.from_config(cfg.base), clock.now)
+        with RunLog(run_dir / "events.jsonl", clock.now, echo) as log, camera, base:
+            log.event("start", poi=poi, config=cfg.source, depth=cfg.depth.source, method=cfg.planner.method,
+                      base=cfg.base.driver)
             executor = Executor.from_config(base, clock, cfg)
             ctx = AgentContext(cfg=cfg, camera=camera, base=base, executor=executor, perception=perception,
                                pois=pois, log=log, target=poi, map_poses=map_poses, on_snapshot=snapshots.append)
+            if recorder is not None:
+                record_events(log, recorder, ctx, base)
             Agent(ctx).run()
     except BaseException as exc:
         result["reason"] = str(exc) or type(exc).__name__
@@ -90,6 +102,9 @@ def real_run(*, config_path: Path, poi: str, assume_yes: bool, dry_plan: bool, o
         if ctx is not None:
             result.update(outcome=ctx.state.value, reason=ctx.reason, states=ctx.states, commands=ctx.commands,
                           relocalised_pose=ctx.relocalised_pose)
+        if recorder is not None:
+            recorder.close()
+            result["recording"] = recording_report(recorder)
         for snap in snapshots:
             cv2.imwrite(str(run_dir / f"{snap.label}.png"), annotate(snap.frame.color, snap.sighting))
         (run_dir / "result.json").write_text(json.dumps(result, indent=2))

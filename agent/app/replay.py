@@ -1,0 +1,140 @@
+"""`gope replay RUN_DIR`: perception and planning again on a recorded run's frames, beside what the run measured.
+
+The frames (colour, and depth and normals where the run had them) come from the run's `run.mcap`; each recorded
+observation event says what the run's perception made of the frame read just before it. With the run's own config
+the replay measures the same numbers (the simulated depth network is seeded per call, as in the run); with another
+config (`--config`) it shows what the change would have done, frame by frame, without driving the robot again.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import cv2
+import numpy as np
+
+from agent.app.record_run import RECORDING_NAME
+from agent.app.recording import read_recording
+from agent.kernel.config_error import MISSING, ConfigError
+from agent.kernel.interfaces import Frame, Intrinsics
+from agent.state_machine import observation_dict
+
+# Measurements this close count as the same (the log rounds nothing, JSON keeps 17 digits).
+SAME_TOLERANCE = 1e-6
+COMPARED = ("found", "score", "bearing_deg", "z_depth_m", "normal_yaw_deg", "height_ratio")
+
+
+@dataclass
+class FrameReplay:
+    index: int
+    stamp_s: float
+    recorded: dict[str, Any]
+    replayed: dict[str, Any]
+    changed: list[str] = field(default_factory=list)
+
+
+def _summary(found: bool, score: float | None, observation: dict[str, Any] | None) -> dict[str, Any]:
+    out: dict[str, Any] = {"found": found, "score": score}
+    obs = observation or {}
+    out["bearing_deg"] = obs.get("bearing_deg")
+    out["z_depth_m"] = obs.get("z_depth_m")
+    normal = obs.get("normal")
+    out["normal_yaw_deg"] = math.degrees(math.atan2(normal[1], normal[0])) if normal else None
+    out["height_ratio"] = obs.get("height_ratio")
+    return out
+
+
+def _differs(a: Any, b: Any) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        return abs(a - b) > SAME_TOLERANCE
+    return a != b
+
+
+def _frames(path: Path) -> tuple[list[Frame], list[dict[str, Any]]]:
+    """The recorded frames in order, and the recorded events."""
+    images: dict[int, np.ndarray] = {}
+    infos: dict[int, Intrinsics] = {}
+    depth: dict[int, np.ndarray] = {}
+    normals: dict[int, np.ndarray] = {}
+    events: list[dict[str, Any]] = []
+    for topic, ns, msg in read_recording(path):
+        if topic == "/camera/image/compressed":
+            images[ns] = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+        elif topic == "/camera/camera_info":
+            k = list(msg.k)
+            infos[ns] = Intrinsics(msg.width, msg.height, k[0], k[4], k[2], k[5])
+        elif topic in ("/camera/depth", "/camera/normals"):
+            channels = 3 if msg.encoding == "32FC3" else 1
+            values = np.frombuffer(bytes(msg.data), "<f4").reshape(msg.height, msg.width, channels)
+            (normals if channels == 3 else depth)[ns] = values if channels == 3 else values[..., 0]
+        elif topic == "/gope/events":
+            events.append(json.loads(msg.data)["fields"])  # the run-log record as written
+    frames = [Frame(color=images[ns], intrinsics=infos[ns], stamp_s=ns / 1e9, depth_m=depth.get(ns),
+                    normals=normals.get(ns)) for ns in sorted(images) if ns in infos]
+    return frames, events
+
+
+def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
+           progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Replay one recorded dry-run; the result says, per frame, what was recorded, what the replay measured and
+    what changed."""
+    from agent.app.dry_run import SimSetup
+    from agent.app.assembly import make_depth_estimator, make_normal_estimator
+    from agent.app.robot_config import load_robot_config
+    from mocks.world import load_world
+
+    path = Path(run_dir) / RECORDING_NAME
+    if not path.is_file():
+        raise ConfigError(str(run_dir), "", MISSING, f"no {RECORDING_NAME} here (was the run made with --no-record?)")
+    frames, events = _frames(path)
+    start = next((e for e in events if e["event"] == "start"), None)
+    if start is None or "config" not in start:
+        raise ConfigError(str(path), "/gope/events", MISSING, "no start event with the run's config: not a run "
+                                                             "recorded by `gope dry-run`")
+    observations = [e for e in events if e["event"] == "observation"]
+    cfg = load_robot_config(config_path or start["config"]).with_overrides(depth_source=start["depth"],
+                                                                           method=start["method"])
+    world = load_world(world_path)
+    if world.name != start["world"]:
+        raise ConfigError(str(world_path), "name", world.name, f"the run was recorded in the world "
+                                                               f"{start['world']!r}: give its file with --world")
+    sim = SimSetup.build(cfg, world)
+    sim.perception.depth = make_depth_estimator(cfg, simulated=True, seed=start["seed"])
+    sim.perception.normals = make_normal_estimator(cfg, simulated=True, seed=start["seed"])
+    rows: list[FrameReplay] = []
+    for i, (frame, recorded) in enumerate(zip(frames, observations)):
+        poi = sim.pois[recorded["poi"]]
+        sighting = sim.perception.observe(frame, poi, thorough=recorded.get("thorough", False))
+        mine = _summary(sighting.found, sighting.match.score if sighting.match else None,
+                        observation_dict(sighting.observation))
+        theirs = _summary(recorded["found"], recorded.get("score"), recorded.get("observation"))
+        row = FrameReplay(i, frame.stamp_s, theirs, mine, [k for k in COMPARED if _differs(theirs[k], mine[k])])
+        rows.append(row)
+        if progress is not None:
+            progress(_line(row))
+    changed = [r for r in rows if r.changed]
+    return {"run_dir": str(run_dir), "config": cfg.source, "frames": len(frames), "observations": len(observations),
+            "replayed": len(rows), "identical": len(rows) - len(changed),
+            "changed": {k: sum(k in r.changed for r in rows) for k in COMPARED},
+            "per_frame": [{"index": r.index, "stamp_s": r.stamp_s, "recorded": r.recorded, "replayed": r.replayed,
+                           "changed": r.changed} for r in rows]}
+
+
+def _fmt(s: dict[str, Any]) -> str:
+    if not s["found"]:
+        return "not found" + (f" (best {s['score']:.2f})" if s["score"] is not None else "")
+    parts = [f"score {s['score']:.2f}"]
+    if s["z_depth_m"] is not None:
+        parts += [f"bearing {s['bearing_deg']:+.1f}°", f"z {s['z_depth_m']:.2f} m",
+                  f"normal {s['normal_yaw_deg']:+.1f}°", f"ratio {s['height_ratio']:.3f}"]
+    return ", ".join(parts)
+
+
+def _line(row: FrameReplay) -> str:
+    same = "same" if not row.changed else "changed: " + ", ".join(row.changed)
+    return (f"frame {row.index:3d} t {row.stamp_s:7.2f} s  recorded {_fmt(row.recorded)}  |  "
+            f"replay {_fmt(row.replayed)}  [{same}]")
