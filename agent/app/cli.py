@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import os
+import re
 import signal
 import sys
 from pathlib import Path
@@ -24,6 +25,41 @@ EXIT_USAGE = 2
 
 class UsageError(Exception):
     """Bad command-line input: the message says which option and what was expected."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (the usage block is one `--help` away)."""
+
+    def error(self, message: str):
+        command = self.prog.removeprefix("gope").strip()
+        self.exit(EXIT_USAGE, f"gope: error: {command + ': ' if command else ''}{message} (see `{self.prog} --help`)\n")
+
+
+# Options whose value may start with '-' (a negative coordinate): argparse would read it as an option.
+_SIGNED_VALUE_OPTIONS = ("--start", "--pose", "--mount", "--normal")
+_SIGNED_VALUE = re.compile(r"^-[\d.]")
+
+
+def _join_signed_values(argv: Sequence[str]) -> list[str]:
+    """`--start -1,2,3` as `--start=-1,2,3`."""
+    out: list[str] = []
+    for arg in argv:
+        if out and out[-1] in _SIGNED_VALUE_OPTIONS and _SIGNED_VALUE.match(arg):
+            out[-1] = f"{out[-1]}={arg}"
+        else:
+            out.append(arg)
+    return out
+
+
+def _usable_folder(path: Path, option: str) -> None:
+    """Create an output folder now, so a file or an unwritable place in its way is one clear line, not a
+    traceback at the end of a long run."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise UsageError(f"{option} {path}: exists and is not a folder") from None
+    except OSError as exc:
+        raise UsageError(f"{option} {path}: cannot be used as a folder ({exc.strerror or exc})") from None
 
 
 def _floats(text: str, n: int, option: str) -> tuple[float, ...]:
@@ -216,6 +252,11 @@ def cmd_bench_viewpoint(args: argparse.Namespace) -> int:
                                  progress=not args.json)
     if args.json:
         _print_json(report)
+    else:
+        for key, v in report["variants"].items():
+            print(f"{key:24s} paper criterion {v['distance_accuracy_paper']:5.1f} %, strict (1 m, 15°) "
+                  f"{v['distance_accuracy_strict']:5.1f} %, template {v['template_accuracy']:5.1f} %")
+        print(f"report: {Path(args.out) / 'report.md'}")
     return 0
 
 
@@ -252,7 +293,7 @@ def _out_option(parser: argparse.ArgumentParser, default: Path, what: str) -> No
 def build_parser() -> argparse.ArgumentParser:
     from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
 
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="gope",
         description="GOPE: a lost robot finds a known sign, plans a turn/drive/turn path to the viewpoint in front "
                     "of it, drives there and relocalises. Runs on real hardware or on a simulated street.")
@@ -330,7 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "how fast the wheels stood still. Device: drop-replies, bad-crc, vanish, stall, "
                         "hardware-error (dynamixel), mode-change, bump, wheel-drop (create2); host: sigint, sigterm, "
                         "pause (the main thread stalls 150 ms)")
-    _seed_option(d, "every random draw of the episode (rendering, depth error, odometry)")
+    _seed_option(d, "every random draw of the episode (rendering, depth error, odometry) and, without --start, "
+                    "the start pose")
     _out_option(d, Path("runs"), "parent folder of the run folder")
     _json_option(d, "one JSON object on stdout")
     d.set_defaults(func=cmd_dry_run)
@@ -405,7 +447,7 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_signed_values(sys.argv[1:] if argv is None else argv))
     func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)
     if func is None:
         parser.print_help()
@@ -414,6 +456,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     interrupts.install()
     try:
+        for option in ("out", "model_dir"):
+            if getattr(args, option, None) is not None:
+                _usable_folder(Path(getattr(args, option)), "--" + option.replace("_", "-"))
         return func(args)
     except _user_errors() as exc:
         for line in str(exc).splitlines():  # a file with several mistakes: each on its own line

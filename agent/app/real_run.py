@@ -57,9 +57,9 @@ def real_run(*, config_path: Path, poi: str, assume_yes: bool, dry_plan: bool, o
         raise ConfigError(str(config_path), "pois", poi, f"no POI of that name; known: {known}")
     clock = RealClock()
     run_dir = out_dir / time.strftime(f"run-{cfg.name}-%Y%m%d-%H%M%S")
-    run_dir.mkdir(parents=True, exist_ok=True)
     perception = make_perception(cfg, simulated=False)
     camera = make_camera(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)  # only now: a run refused above leaves no empty folder
 
     if dry_plan:  # observe once and print the command; the base is never even opened
         with camera:

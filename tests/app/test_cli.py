@@ -109,3 +109,27 @@ def test_plan_bad_input_is_one_clear_line(args, words):
 def test_no_command_prints_help_and_fails():
     res = gope()
     assert res.returncode == 2 and "usage: gope" in res.stdout
+
+
+def test_a_negative_start_is_a_value_not_an_option(tmp_path):
+    res = gope("dry-run", "--start", "-1,2,3", "--out", str(tmp_path))
+    # read as the start pose: refused for where it is, not as an unknown option
+    assert res.returncode == 2 and res.stderr.strip().startswith("gope: error: --start = [-1.0, 2.0,")
+    assert "walkable" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("make_bad", [lambda p: p.write_text("x") and p, lambda p: p.write_text("x") and p / "sub"])
+def test_an_output_folder_that_cannot_be_one_is_one_line(tmp_path, make_bad):
+    bad = make_bad(tmp_path / "a_file")
+    res = gope("sim", "render", "--pose", "47,3,90", "--out", str(bad))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.startswith(f"gope: error: --out {bad}: ") and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_usage_errors_are_one_line_naming_the_command():
+    res = gope("dry-run", "--bogus")
+    assert res.returncode == 2 and res.stdout == ""
+    assert res.stderr.strip() == "gope: error: unrecognized arguments: --bogus (see `gope --help`)"
+    res = gope("plan", "--bearing-deg", "x")
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert res.stderr.startswith("gope: error: plan: argument --bearing-deg: invalid float value: 'x'")
