@@ -154,8 +154,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_models(args: argparse.Namespace) -> int:
     from agent.perception import models
 
-    if args.action == "fetch":
-        models.fetch_models(args.model_dir)
+    if args.action == "fetch":  # a no-op when both are present and verified
+        models.ensure_models(args.model_dir)
     statuses = models.model_status(args.model_dir)
     ok = all(s.present and s.sha_ok for s in statuses)
     if args.json:

@@ -9,6 +9,7 @@ from typing import Any, Callable
 from agent.app.assembly import make_base
 from agent.app.devices import BASE_DRIVERS
 from agent.kernel.clock import RealClock
+from agent.kernel.interfaces import DeviceError
 from agent.app.robot_config import load_robot_config
 from agent.app.consent import user_says_yes
 from agent.executor import ExecutionFault, Executor
@@ -25,9 +26,11 @@ def _serial_ports() -> list[dict[str, str]]:
 
 
 def _oak_devices() -> dict[str, Any]:
+    from drivers.cameras.oak import import_depthai
+
     try:
-        import depthai as dai
-    except ImportError:
+        dai = import_depthai()
+    except DeviceError:
         return {"available": False, "note": "depthai not installed (pip install -e '.[oak]')", "devices": []}
     try:
         devices = [{"id": d.getDeviceId(), "name": d.name, "state": str(d.state)}

@@ -9,7 +9,10 @@ depthai is imported only when one of these runs (the `oak` extra).
 
 from __future__ import annotations
 
+import os
+import sys
 from collections import deque
+from contextlib import contextmanager
 from typing import Any
 
 import cv2
@@ -25,9 +28,25 @@ POLL_S = 0.002
 BUFFERED_FRAMES = 8  # per stream, while waiting for a partner
 
 
-def _import_depthai():
+@contextmanager
+def _stdout_to_stderr():
+    """depthai's C++ logger writes warnings to the process's stdout when it loads ("USB protocol not
+    available"): sent to stderr, so a `--json` stdout stays one object."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
     try:
-        import depthai
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def import_depthai():
+    """The depthai module, loaded with its start-up warnings on stderr; DeviceError naming the extra if absent."""
+    try:
+        with _stdout_to_stderr():
+            import depthai
     except ImportError:
         raise DeviceError("the OAK camera needs the 'oak' extra: pip install -e '.[oak]'") from None
     return depthai
@@ -52,7 +71,7 @@ def _build_device_pipeline(dai, pipeline, width: int, height: int, fps: float, s
 
 def intrinsics_from_calibration(calibration, width: int, height: int) -> Intrinsics:
     """CAM_A intrinsics at width x height from a dai.CalibrationHandler (the device's factory calibration)."""
-    dai = _import_depthai()
+    dai = import_depthai()
     try:
         k = np.asarray(calibration.getCameraIntrinsics(dai.CameraBoardSocket.CAM_A, width, height), dtype=float)
     except RuntimeError as exc:
@@ -75,7 +94,7 @@ def color_to_bgr(frame) -> np.ndarray:
 
 def depth_to_metres(frame) -> np.ndarray:
     """A stereo depth dai.ImgFrame (RAW16 millimetres, 0 = no return) as float32 z-depth metres, inf for holes."""
-    dai = _import_depthai()
+    dai = import_depthai()
     if frame.getType() != dai.ImgFrame.Type.RAW16:
         raise DeviceError(f"OAK: depth frame of type {frame.getType().name}, expected RAW16 millimetres")
     millimetres = frame.getFrame()
@@ -152,7 +171,7 @@ class OakStreams:
             self._clock.sleep(POLL_S)
 
     def _take(self):
-        dai = _import_depthai()
+        dai = import_depthai()
         try:
             colors = self._color_queue.tryGetAll()
             depths = self._depth_queue.tryGetAll() if self._depth_queue else []
@@ -204,7 +223,7 @@ class OakCamera(DeviceContext):
     def connect(self) -> None:
         if self._streams is not None:
             return
-        dai = _import_depthai()
+        dai = import_depthai()
         if not dai.Device.getAllAvailableDevices():
             raise DeviceError("no OAK device found; check USB (cable, a USB 3 port, `lsusb` shows Movidius/Luxonis) "
                               "and, in a container or on Linux, the udev rules for 03e7 devices")

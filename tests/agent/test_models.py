@@ -116,3 +116,17 @@ def test_session_runs_a_valid_model(tmp_path):
     s = onnx_session(_identity_model(tmp_path / "id.onnx"), "test model")
     x = np.array([[1.0, 2.0, 3.0]], np.float32)
     assert np.array_equal(s.run(None, {"x": x})[0], x)
+
+
+def test_fetch_progress_goes_to_stderr_and_verified_models_are_not_fetched_again(tmp_path, monkeypatch, capsys):
+    from agent.perception import models
+
+    fetched = []
+    monkeypatch.setattr(models, "fetch_models", lambda d, p: fetched.append(d) or p("fetched") or {})
+    ensure_models(tmp_path)  # nothing there: fetch, saying so on stderr
+    out, err = capsys.readouterr()
+    assert out == "" and "fetching the OCR models" in err and "once" in err and fetched == [tmp_path]
+    good = {s.name: s for s in model_status()}
+    if all(s.sha_ok for s in good.values()):  # the verified cache of this machine: no second download
+        ensure_models(good["det"].path.parent)
+        assert fetched == [tmp_path]

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import datetime
+import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -168,3 +170,12 @@ def test_from_config():
     assert (camera.width, camera.height, camera.fps, camera.stereo) == (640, 400, 15.0, False)
     with pytest.raises(ValueError, match="fx"):  # the OAK reads its intrinsics from the device: no such key
         OakCameraConfig(driver="oak", width=640, height=480, fx=1.0, fy=1.0, cx=1.0, cy=1.0)
+
+
+def test_depthais_start_up_warnings_do_not_reach_stdout():
+    code = ("import sys; from drivers.cameras.oak import import_depthai; import_depthai(); "
+            "sys.stdout.write('only this')")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                          cwd=Path(__file__).resolve().parents[2])
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == "only this"
