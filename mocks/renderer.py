@@ -12,6 +12,7 @@ Exposure changes and sensor noise are seeded by (seed, frame_index).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import zlib
@@ -22,6 +23,7 @@ import numpy as np
 
 from agent.kernel.interfaces import Intrinsics
 from mocks import textures as tx
+from mocks.disk_cache import cache_path, load_arrays, store_arrays
 from mocks.world import Facade, Sign, World
 
 NEAR_M = 0.05
@@ -183,8 +185,23 @@ class _SceneBuilder:
 
 
 @functools.lru_cache(maxsize=1)  # renderers of one world share its scene; template worlds must not pile up
-def _prepare(world: World) -> _Scene:
-    """Generate every texture of the world into one atlas and lay its surfaces out as arrays (cached per world)."""
+def _prepare(world: World, on_disk: bool) -> _Scene:
+    """The world's scene: from the disk cache (mocks/disk_cache.py) when `on_disk`, else generated (and stored)."""
+    if not on_disk:
+        return _generate(world)
+    path = cache_path("scenes", world)
+    stored = load_arrays(path)
+    if stored is not None and set(stored) == _SCENE_ARRAYS | {"sky_x", "sky_y"}:
+        return _Scene(**{name: stored[name] for name in _SCENE_ARRAYS}, sky_x=float(stored["sky_x"]),
+                      sky_y=float(stored["sky_y"]), signs=tuple(world.all_signs()))
+    scene = _generate(world)
+    store_arrays(path, {f.name: np.asarray(getattr(scene, f.name)) for f in dataclasses.fields(_Scene)
+                        if f.name != "signs"})
+    return scene
+
+
+def _generate(world: World) -> _Scene:
+    """Generate every texture of the world into one atlas and lay its surfaces out as arrays."""
     signs = tuple(world.all_signs())
     b = _SceneBuilder(world)
     b.facades()
@@ -225,6 +242,9 @@ def _prepare(world: World) -> _Scene:
         level_count=np.array([it.levels for it in atlas_items]), ground_x=ground.x[0] + tile_x,
         ground_zone_y=ground.y[0] + zone_y, ground_tile_px=tile_px, sky_x=float(sky.x[0] + 1.5),
         sky_y=float(sky.y[0]), signs=signs)
+
+
+_SCENE_ARRAYS = {f.name for f in dataclasses.fields(_Scene)} - {"signs", "sky_x", "sky_y"}  # stored as they are
 
 
 @functools.lru_cache(maxsize=256)
@@ -314,11 +334,13 @@ class Renderer:
     one for the sky.
     """
 
-    def __init__(self, world: World, intrinsics: Intrinsics, seed: int = 0) -> None:
+    def __init__(self, world: World, intrinsics: Intrinsics, seed: int = 0, *, cache_scene: bool = True) -> None:
+        """`cache_scene`: keep the generated textures on disk (a street: ~80 MB, read back in a fraction of the
+        seconds it takes to generate them); off for throw-away worlds."""
         self.world = world
         self.intrinsics = intrinsics
         self.seed = seed
-        self._scene = _prepare(world)
+        self._scene = _prepare(world, cache_scene)
         k = intrinsics
         w, h = k.width, k.height
         self._slope = -(np.arange(w, dtype=np.float64) - k.cx) / k.fx  # lateral ray slope per column, left > 0

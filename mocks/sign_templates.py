@@ -9,21 +9,17 @@ otherwise be half hidden). Textures are seeded per surface name, so the facade l
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
-import os
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from agent.kernel.interfaces import Intrinsics
+from mocks.disk_cache import cache_path, load_arrays, store_arrays
 from mocks.renderer import Renderer
 from mocks.world import World, optimal_distance_m
 
 MIN_VISIBLE_FRACTION = 0.95
-# What a template is made from besides the world and the camera: a change to any of these files renders anew.
-_CODE = tuple(Path(__file__).with_name(n) for n in ("renderer.py", "textures.py", "sign_templates.py", "world.py"))
 
 
 def sign_templates(world: World, renderer_or_intrinsics: Renderer | Intrinsics, sign_name: str,
@@ -39,7 +35,7 @@ def sign_templates(world: World, renderer_or_intrinsics: Renderer | Intrinsics, 
     k = (renderer_or_intrinsics.intrinsics if isinstance(renderer_or_intrinsics, Renderer)
          else renderer_or_intrinsics)
     sign = world.sign(sign_name)
-    renderer = Renderer(_sign_on_its_facade(world, sign.facade), k)
+    renderer = Renderer(_sign_on_its_facade(world, sign.facade), k, cache_scene=False)  # its templates are kept
     distance = distance_m if distance_m is not None else optimal_distance_m(sign.height_m, k.fy, k.height)
     if not distance > 0:
         raise ValueError(f"template distance must be positive, got {distance} m")
@@ -69,30 +65,14 @@ def _sign_on_its_facade(world: World, facade: str) -> World:
                                signs=tuple(s for s in world.signs if s.facade == facade), occluders=())
 
 
-def cache_dir() -> Path:
-    """Where rendered templates are kept: $GOPE_CACHE_DIR, else ~/.cache/gope."""
-    return Path(os.environ.get("GOPE_CACHE_DIR") or Path.home() / ".cache" / "gope") / "templates"
-
-
 def cached_sign_templates(world: World, renderer: Renderer, sign_name: str) -> list[np.ndarray]:
     """`sign_templates` with the default views, kept on disk: rendering them builds a one-facade world per sign
     (seconds per street), and they change only with the world, the camera or the renderer's code, all of which
     are in the key. An unreadable or unwritable cache just renders them."""
-    digest = hashlib.sha256(repr((world, renderer.intrinsics, sign_name)).encode())
-    for path in _CODE:
-        digest.update(path.read_bytes())
-    path = cache_dir() / f"{digest.hexdigest()[:32]}.npz"
-    try:
-        with np.load(path) as stored:
-            return [stored[f"t{i}"] for i in range(len(stored.files))]
-    except (OSError, ValueError, KeyError):
-        pass
+    path = cache_path("templates", (world, renderer.intrinsics, sign_name))
+    stored = load_arrays(path)
+    if stored is not None:
+        return [stored[f"t{i}"] for i in range(len(stored))]
     crops = sign_templates(world, renderer, sign_name)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
-        np.savez(partial, **{f"t{i}": crop for i, crop in enumerate(crops)})
-        os.replace(partial, path)  # atomic: parallel runs never read half a file
-    except OSError:
-        pass
+    store_arrays(path, {f"t{i}": crop for i, crop in enumerate(crops)})
     return crops
