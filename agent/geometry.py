@@ -211,7 +211,7 @@ def apply_path(pose_xy_yaw: Sequence[float], cmd: PathCommand) -> tuple[float, f
 
 
 def _exact_centring_turn(obs: PoiObservation, mount: CameraMount) -> float:
-    """Base rotation (about its centre) that puts the POI on the camera's optical axis, in front of the camera.
+    """Base rotation (about its center) that puts the POI on the camera's optical axis, in front of the camera.
 
     After rotating by θ the axis passes through P_b iff ρ·sin(φ_b − ψ_c − θ) = e, with e = cross(axis, t_c) the
     axis line's offset from the rotation centre; the principal root has the POI ahead of the camera.
@@ -227,14 +227,14 @@ def _exact_centring_turn(obs: PoiObservation, mount: CameraMount) -> float:
     return wrap_angle(math.atan2(py, px) - mount.yaw - math.asin(lateral / rho))
 
 
-def _plan_exact(obs: PoiObservation, optimal_ratio: float, mount: CameraMount, centre: bool) -> PathCommand:
+def _plan_exact(obs: PoiObservation, optimal_ratio: float, mount: CameraMount, center: bool) -> PathCommand:
     (tx, ty), heading = camera_goal(obs, optimal_ratio)
     # Camera goal in the base frame, then the base pose that puts the camera there: the base heading equals the
     # camera-frame goal heading (camera yaw = base yaw + mount yaw), the position is T_b − R(heading)·t_c.
     gx, gy = rotate(mount.yaw, tx, ty)
     ox, oy = rotate(heading, mount.x, mount.y)
     gx, gy = gx + mount.x - ox, gy + mount.y - oy
-    center_turn = _exact_centring_turn(obs, mount) if centre else 0.0
+    center_turn = _exact_centring_turn(obs, mount) if center else 0.0
     turn1 = wrap_angle(math.atan2(gy, gx) - center_turn)
     return PathCommand(center_turn=center_turn, turn1=turn1, distance=math.hypot(gx, gy),
                        turn2=wrap_angle(heading - center_turn - turn1), method="exact")
@@ -244,10 +244,10 @@ def _sign(value: float) -> float:
     return float((value > 0) - (value < 0))
 
 
-def _plan_paper(obs: PoiObservation, optimal_ratio: float, centre: bool) -> PathCommand:
+def _plan_paper(obs: PoiObservation, optimal_ratio: float, center: bool) -> PathCommand:
     """Equations (1)-(7) of the paper with geometry.md's minimal fixes (the square root of (2) is kept).
 
-    R is the camera (taken to be the rotation centre), C the facade point on the optical axis, P the POI, B its
+    R is the camera (taken to be the rotation center), C the facade point on the optical axis, P the POI, B its
     foot on the camera plane: PB = z-depth of P, CR = z-depth of the image centre, ∠EPB = ∠TPA the unsigned angle
     between the facade normal and the reversed optical axis. The cases only set turn directions: the side of the POI
     (bearing sign) times the signed triangle angles. The paper's closing sentence on the sign of θ_t1 per case is
@@ -255,7 +255,7 @@ def _plan_paper(obs: PoiObservation, optimal_ratio: float, centre: bool) -> Path
     its Fig. 3 defines them.
     """
     if obs.center_z_depth is None:
-        raise ValueError("the paper method needs center_z_depth (z-depth at the image centre), got None")
+        raise ValueError("the paper method needs center_z_depth (z-depth at the image center), got None")
     ratio = _check_optimal_ratio(optimal_ratio)
     pb, cr = obs.z_depth, obs.center_z_depth
     nx, ny = facing_normal(obs)
@@ -281,22 +281,22 @@ def _plan_paper(obs: PoiObservation, optimal_ratio: float, centre: bool) -> Path
     theta_t1 = side * (math.pi / 2 - prb + prt)  # (7), from the optical axis of this observation
     distance = math.sqrt(max(0.0, pr * pr + pt * pt - 2.0 * pr * pt * math.cos(rpt)))  # (7), law of cosines
     theta_t2 = -side * (rpt + prt)
-    center_turn = theta_r if centre else 0.0
+    center_turn = theta_r if center else 0.0
     # Executed after the centring turn, the path's first turn is relative to the new heading (geometry.md step 8).
     return PathCommand(center_turn=center_turn, turn1=wrap_angle(theta_t1 - center_turn), distance=distance,
                        turn2=wrap_angle(theta_t2), method="paper")
 
 
 def plan_path(obs: PoiObservation, optimal_ratio: float, mount: CameraMount = CameraMount(),
-              method: Method = "exact", centre: bool = True) -> PathCommand:
+              method: Method = "exact", center: bool = True) -> PathCommand:
     """The turn / drive / turn command from the base's current pose to the optimal viewpoint.
 
-    centre=True: first turn the base by center_turn so the POI lies on the optical axis, then turn1 (relative to
-    the heading after centring), drive, turn2. centre=False: center_turn is 0 and the path starts from the current
+    center=True: first turn the base by center_turn so the POI lies on the optical axis, then turn1 (relative to
+    the heading after centring), drive, turn2. center=False: center_turn is 0 and the path starts from the current
     pose. The `paper` method ignores `mount` (see the module docstring).
     """
     if method == "exact":
-        return _plan_exact(obs, optimal_ratio, mount, centre)
+        return _plan_exact(obs, optimal_ratio, mount, center)
     if method == "paper":
-        return _plan_paper(obs, optimal_ratio, centre)
+        return _plan_paper(obs, optimal_ratio, center)
     raise ValueError(f"unknown planning method {method!r}; expected one of {', '.join(METHODS)}")

@@ -174,9 +174,9 @@ class Agent:
         self.ctx.reason = reason
         return State.FAILED
 
-    def _plan(self, obs: PoiObservation, *, centre: bool) -> PathCommand:
+    def _plan(self, obs: PoiObservation, *, center: bool) -> PathCommand:
         planner = self.ctx.cfg.planner
-        return plan_path(obs, planner.optimal_ratio, mount=self.ctx.mount, method=planner.method, centre=centre)
+        return plan_path(obs, planner.optimal_ratio, mount=self.ctx.mount, method=planner.method, center=center)
 
     def _unplannable(self, reason: str) -> State:
         """A measurement the planner refuses (e.g. an edge-on normal): with refinement, look again, bounded."""
@@ -333,7 +333,7 @@ class Agent:
             return None
         obs = self.ctx.perception.measure_candidate(self.ctx.last_frame, candidate, self.ctx.poi)
         try:
-            return None if obs is None else self._plan(obs, centre=False)
+            return None if obs is None else self._plan(obs, center=False)
         except ValueError:
             return None
 
@@ -344,11 +344,11 @@ class Agent:
         if obs is None:
             return self._failed(f"{ctx.target} matched but could not be measured: {ctx.sighting.reason}")
         try:
-            turn = self._plan(obs, centre=True).center_turn
+            turn = self._plan(obs, center=True).center_turn
         except ValueError as exc:
             return self._unplannable(f"cannot centre on {ctx.target} from this view: {exc}")
         tolerance = math.radians(ctx.cfg.planner.center_tolerance_deg)
-        # Once centring has lost the POI (seen at the edge, not matched at the centre), plan from the off-centre
+        # Once centring has lost the POI (seen at the edge, not matched at the center), plan from the off-centre
         # view instead of turning back and forth: the exact planner does not need a centred POI.
         skip = ("centring skipped" if not ctx.options.centralize else
                 "centring skipped: the POI was lost after centring before" if ctx.lost_after_centring else None)
@@ -375,9 +375,9 @@ class Agent:
             return self._failed(f"{ctx.target} could not be measured: {ctx.sighting.reason}")
         doubt = self._doubtful_normal()
         try:
-            cmd = self._plan(obs, centre=False)
+            cmd = self._plan(obs, center=False)
             if doubt:
-                leg = self._plan(replace(obs, normal=_facing_camera(obs)), centre=False)
+                leg = self._plan(replace(obs, normal=_facing_camera(obs)), center=False)
                 if leg.distance >= MIN_LINE_OF_SIGHT_LEG_M:
                     ctx.line_of_sight_driven = True
                     ctx.log.event("doubtful_normal", f"  {doubt}: along the line of sight first, "

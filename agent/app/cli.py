@@ -139,7 +139,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     try:
         obs = PoiObservation(bearing=math.radians(args.bearing_deg), z_depth=args.z_depth, normal=normal,
                              height_ratio=args.height_ratio, center_z_depth=args.center_z_depth)
-        cmd = plan_path(obs, args.optimal_ratio, mount=mount, method=args.method, centre=not args.no_centre)
+        cmd = plan_path(obs, args.optimal_ratio, mount=mount, method=args.method, center=not args.no_centre)
     except ValueError as exc:
         raise UsageError(f"cannot plan: {exc}") from None
     if args.json:

@@ -69,7 +69,7 @@ def real_run(*, config_path: Path, poi: str, assume_yes: bool, dry_plan: bool, o
         if not sighting.found or sighting.observation is None:
             return {"outcome": "failed", "reason": sighting.reason, "run_dir": str(run_dir)}
         cmd = plan_path(sighting.observation, cfg.planner.optimal_ratio, mount=CameraMount.from_config(cfg.camera.mount),
-                        method=cfg.planner.method, centre=True)
+                        method=cfg.planner.method, center=True)
         if echo:
             echo(cmd.describe())
         return {"outcome": "planned", "reason": "", "commands": [cmd.as_dict()], "run_dir": str(run_dir)}

@@ -32,9 +32,9 @@ def landing_error(scene: oracle.Scene, cmd: PathCommand) -> tuple[float, float]:
     return oracle.target_error(scene, camera)
 
 
-def plan(scene: oracle.Scene, method: str = "exact", centre: bool = True, **obs_changes: object) -> PathCommand:
+def plan(scene: oracle.Scene, method: str = "exact", center: bool = True, **obs_changes: object) -> PathCommand:
     return plan_path(observe(scene, **obs_changes), scene.optimal_ratio, mount=CameraMount(*scene.mount),
-                     method=method, centre=centre)
+                     method=method, center=center)
 
 
 # --- exact method -------------------------------------------------------------------------------------------------
@@ -52,11 +52,11 @@ def test_scenes_cover_all_six_cases_and_mounted_cameras(scenes):
     assert sum(s.params.normal_sign < 0 for s in scenes) > 0.3 * len(scenes)  # normals reported facing away
 
 
-@pytest.mark.parametrize("centre", [True, False])
-def test_exact_lands_on_true_goal_in_every_case(scenes, centre):
+@pytest.mark.parametrize("center", [True, False])
+def test_exact_lands_on_true_goal_in_every_case(scenes, center):
     worst: dict[tuple[int | None, bool], tuple[float, float]] = {}
     for scene in scenes:
-        pos, head = landing_error(scene, plan(scene, centre=centre))
+        pos, head = landing_error(scene, plan(scene, center=center))
         key = (scene.case, scene.mount != (0.0, 0.0, 0.0))
         previous = worst.get(key, (0.0, 0.0))
         worst[key] = (max(previous[0], pos), max(previous[1], head))
@@ -66,7 +66,7 @@ def test_exact_lands_on_true_goal_in_every_case(scenes, centre):
 
 
 def test_centre_false_has_no_centring_turn(scenes):
-    assert all(plan(s, centre=False).center_turn == 0.0 for s in scenes[:200])
+    assert all(plan(s, center=False).center_turn == 0.0 for s in scenes[:200])
 
 
 def test_centring_turn_puts_poi_on_the_optical_axis(scenes):
@@ -92,17 +92,17 @@ def test_centring_then_replanning_from_the_new_view_matches_the_single_plan():
             scene.params, base_pose=turned_base, column_px=scene.cx, depth_m=depth,
             tilt_rad=scene.params.tilt_rad - first.center_turn))
         assert np.allclose(rescene.sign_xy, scene.sign_xy, atol=1e-9) and abs(rescene.bearing) < 1e-12
-        second = plan(rescene, centre=False)
+        second = plan(rescene, center=False)
         assert abs(wrap_angle(second.turn1 - first.turn1)) < 1e-9
         assert abs(second.distance - first.distance) < 1e-9
         assert abs(wrap_angle(second.turn2 - first.turn2)) < 1e-9
 
 
 @pytest.mark.parametrize("tilt", [0.0, 1e-12, -1e-9, 1e-5, -1e-3])
-@pytest.mark.parametrize("centre", [True, False])
-def test_exact_handles_fronto_parallel_facades(tilt, centre):
+@pytest.mark.parametrize("center", [True, False])
+def test_exact_handles_fronto_parallel_facades(tilt, center):
     for scene in oracle.random_scenes(seed=11, count=200, tilt_rad=tilt):
-        pos, head = landing_error(scene, plan(scene, centre=centre))
+        pos, head = landing_error(scene, plan(scene, center=center))
         assert pos < TOL_M and head < TOL_RAD
 
 
@@ -152,8 +152,8 @@ def test_paper_is_exact_where_its_equations_are():
     for scene in oracle.random_scenes(seed=5, count=1000, mounted=False, tweak=nearly_centred):
         scene = oracle.build_scene(dataclasses.replace(scene.params, optimal_ratio=scene.height_ratio))
         cases[scene.case] += 1
-        for centre in (True, False):
-            pos, head = landing_error(scene, plan(scene, "paper", centre=centre))
+        for center in (True, False):
+            pos, head = landing_error(scene, plan(scene, "paper", center=center))
             assert pos < TOL_M and head < TOL_RAD, (scene.params, pos, head)
     assert all(cases[c] > 100 for c in (1, 2, 5, 6)), cases  # a centred POI has ∠CPR > 90° in cases 3-6
 
@@ -176,8 +176,8 @@ def test_paper_lands_on_its_own_square_root_target_in_all_six_cases(scenes):
         covered.add(scene.case)
         pr = float(np.linalg.norm(scene.sign_xy - np.array(scene.camera_pose[:2])))
         target = scene.sign_xy + pr * math.sqrt(scene.height_ratio / scene.optimal_ratio) * scene.facing_normal
-        for centre in (True, False):
-            cmd = plan(scene, "paper", centre=centre)
+        for center in (True, False):
+            cmd = plan(scene, "paper", center=center)
             x, y, yaw = oracle.camera_after(scene, (cmd.center_turn, cmd.turn1, cmd.distance, cmd.turn2))
             assert math.hypot(x - target[0], y - target[1]) < TOL_M, (scene.case, scene.params)
             assert oracle.angle_difference(yaw, scene.goal_heading) < TOL_RAD
@@ -339,19 +339,19 @@ def test_apply_path_matches_stepwise_execution(pose, center, turn1, distance, tu
 @settings(max_examples=300, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), tilt_deg=st.floats(-85, 85), depth=st.floats(0.5, 40),
        column=st.floats(0, oracle.IMAGE_WIDTH), mount=st.tuples(st.floats(-1, 1), st.floats(-1, 1), angles),
-       centre=st.booleans(), method_ratio=st.floats(0.01, 0.9))
-def test_exact_lands_for_any_visible_scene(seed, tilt_deg, depth, column, mount, centre, method_ratio):
+       center=st.booleans(), method_ratio=st.floats(0.01, 0.9))
+def test_exact_lands_for_any_visible_scene(seed, tilt_deg, depth, column, mount, center, method_ratio):
     params = oracle.random_params(np.random.default_rng(seed), tilt_rad=math.radians(tilt_deg), depth_m=depth,
                                   column_px=column, mount=mount, optimal_ratio=method_ratio)
     scene = oracle.build_scene(params)
     if scene is None or scene.height_ratio > 1:
         return
     beyond_camera = np.linalg.norm(scene.sign_xy - np.array(scene.base_pose[:2])) > math.hypot(*mount[:2])
-    if centre and not beyond_camera:  # the optical axis cannot be swung onto a POI nearer than the camera
+    if center and not beyond_camera:  # the optical axis cannot be swung onto a POI nearer than the camera
         with pytest.raises(ValueError, match="not beyond the camera"):
-            plan(scene, centre=centre)
+            plan(scene, center=center)
         return
-    cmd = plan(scene, centre=centre)
+    cmd = plan(scene, center=center)
     pos, head = landing_error(scene, cmd)
     assert pos < TOL_M and head < TOL_RAD
 
