@@ -43,7 +43,9 @@ def _one_clean_stderr_line(res: subprocess.CompletedProcess) -> str:
     return lines[0]
 
 
-@pytest.mark.parametrize("base", ["dynamixel", "create2"])
+# The whole agent in real time takes ~30 s a base: the Create 2's full run is in the slow set, its real-time drive
+# and hazard stop in the default one (the bump fault below).
+@pytest.mark.parametrize("base", ["dynamixel", pytest.param("create2", marks=pytest.mark.slow)])
 def test_hil_dry_run_reaches_done_from_the_default_start(tmp_path, base):
     res = _gope("dry-run", "--base", base, "--json", "--out", str(tmp_path), cwd=tmp_path)
     assert res.returncode == 0, res.stderr
