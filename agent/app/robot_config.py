@@ -11,6 +11,7 @@ from dataclasses import field
 from pathlib import Path
 from typing import Any
 
+import configs
 from agent.app.devices import BASE_DRIVERS, CAMERA_DRIVERS
 from agent.config import DepthConfig, RobotConfig
 from agent.kernel.camera_config import PinholeCameraConfig
@@ -19,9 +20,10 @@ from agent.kernel.validation import build, choice_of, read_yaml, schema_of, sect
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
 from mocks.sim_perception import SimDepthErrorConfig
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-ROBOT_CONFIG_DIR = REPO_ROOT / "configs" / "robots"
-WORLD_DIR = REPO_ROOT / "configs" / "worlds"
+# The shipped configs are package data (configs/__init__.py): found in a checkout and in an installed wheel alike.
+CONFIG_ROOT = Path(configs.__file__).resolve().parent
+ROBOT_CONFIG_DIR = CONFIG_ROOT / "robots"
+WORLD_DIR = CONFIG_ROOT / "worlds"
 DEFAULT_ROBOT_CONFIG = ROBOT_CONFIG_DIR / "sim.yaml"
 DEFAULT_WORLD = WORLD_DIR / "kwanjeong_sim.yaml"
 

@@ -15,7 +15,7 @@ import pytest
 from agent.app.eval.bench import Candidates, ViewCache, boxes_overlap, run_viewpoint_bench, select_pairs, select_variants
 from agent.app.eval.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, collisions, failure_reasons, reached,
                                 summarise, template_matched)
-from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, REPO_ROOT, load_robot_config
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
 from mocks.world import load_world
 
 
@@ -326,7 +326,7 @@ def test_the_reported_command_can_be_pasted_from_the_repository(monkeypatch, tmp
     from agent.app.eval.bench import _command
 
     args = dict(method="both", depth=None, ablation=True, limit=None, workers=2, seed=0, out_dir=Path("runs/b"))
-    monkeypatch.chdir(REPO_ROOT)
+    monkeypatch.chdir(Path(__file__).resolve().parents[2])
     assert _command(world_path=DEFAULT_WORLD, config_path=DEFAULT_ROBOT_CONFIG, **args) == (
         "gope bench viewpoint --world configs/worlds/kwanjeong_sim.yaml --config configs/robots/sim.yaml "
         "--method both --ablation --workers 2 --seed 0 --out runs/b")
