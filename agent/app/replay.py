@@ -37,6 +37,30 @@ class FrameReplay:
     changed: list[str] = field(default_factory=list)
 
 
+def _simulated(cfg, world_path: Path, start: dict[str, Any]):
+    """A dry-run's perception: the simulated street's sign templates, its depth sources seeded as in the run."""
+    from agent.app.assembly import make_depth_estimator, make_normal_estimator
+    from agent.app.dry_run import SimSetup
+    from mocks.world import load_world
+
+    world = load_world(world_path)
+    if world.name != start["world"]:
+        raise ConfigError(str(world_path), "name", world.name, f"the run was recorded in the world "
+                                                               f"{start['world']!r}: give its file with --world")
+    sim = SimSetup.build(cfg, world)
+    sim.perception.depth = make_depth_estimator(cfg, simulated=True, seed=start["seed"])
+    sim.perception.normals = make_normal_estimator(cfg, simulated=True, seed=start["seed"])
+    return sim.perception, sim.pois
+
+
+def _on_robot(cfg):
+    """A robot run's perception: the config's POIs and depth source, on the recorded frames."""
+    from agent.app.assembly import make_perception
+    from agent.app.real_run import poi_specs_from_config
+
+    return make_perception(cfg, simulated=False), poi_specs_from_config(cfg)[0]
+
+
 def _summary(found: bool, score: float | None, observation: dict[str, Any] | None) -> dict[str, Any]:
     out: dict[str, Any] = {"found": found, "score": score}
     obs = observation or {}
@@ -80,12 +104,9 @@ def _frames(path: Path) -> tuple[list[Frame], list[dict[str, Any]]]:
 
 def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
            progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Replay one recorded dry-run; the result says, per frame, what was recorded, what the replay measured and
-    what changed."""
-    from agent.app.dry_run import SimSetup
-    from agent.app.assembly import make_depth_estimator, make_normal_estimator
+    """Replay one recorded run (a dry-run, or a robot's `gope run`); the result says, per frame, what was recorded,
+    what the replay measured and what changed."""
     from agent.app.robot_config import load_robot_config
-    from mocks.world import load_world
 
     path = Path(run_dir) / RECORDING_NAME
     if not path.is_file():
@@ -94,21 +115,14 @@ def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
     start = next((e for e in events if e["event"] == "start"), None)
     if start is None or "config" not in start:
         raise ConfigError(str(path), "/gope/events", MISSING, "no start event with the run's config: not a run "
-                                                             "recorded by `gope dry-run`")
+                                                             "recorded by `gope dry-run` or `gope run`")
     observations = [e for e in events if e["event"] == "observation"]
     cfg = load_robot_config(config_path or start["config"]).with_overrides(depth_source=start["depth"],
                                                                            method=start["method"])
-    world = load_world(world_path)
-    if world.name != start["world"]:
-        raise ConfigError(str(world_path), "name", world.name, f"the run was recorded in the world "
-                                                               f"{start['world']!r}: give its file with --world")
-    sim = SimSetup.build(cfg, world)
-    sim.perception.depth = make_depth_estimator(cfg, simulated=True, seed=start["seed"])
-    sim.perception.normals = make_normal_estimator(cfg, simulated=True, seed=start["seed"])
+    perception, pois = (_simulated(cfg, world_path, start) if "world" in start else _on_robot(cfg))
     rows: list[FrameReplay] = []
     for i, (frame, recorded) in enumerate(zip(frames, observations)):
-        poi = sim.pois[recorded["poi"]]
-        sighting = sim.perception.observe(frame, poi, thorough=recorded.get("thorough", False))
+        sighting = perception.observe(frame, pois[recorded["poi"]], thorough=recorded.get("thorough", False))
         mine = _summary(sighting.found, sighting.match.score if sighting.match else None,
                         observation_dict(sighting.observation))
         theirs = _summary(recorded["found"], recorded.get("score"), recorded.get("observation"))

@@ -17,6 +17,7 @@ import yaml
 from onnx import TensorProto, helper
 
 from agent.app.assembly import camera_intrinsics
+from agent.app.replay import replay
 from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, load_robot_config
 from mocks.mock_camera import camera_world_pose
 from mocks.renderer import Renderer
@@ -155,3 +156,7 @@ def test_run_yes_on_an_emulated_bus_whose_port_vanishes_mid_drive_leaves_its_rec
     assert json.loads((run_dir / "result.json").read_text())["outcome"] == "failed"
     events = [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines()]
     assert events[-1]["event"] == "safe_stop_failed"
+    # its recording replays: a robot's run takes its POIs and depth source from its own config
+    replayed = replay(run_dir, config_path=None, world_path=TINY_WORLD)
+    assert replayed["replayed"] == replayed["observations"] >= 1
+    assert replayed["identical"] == replayed["replayed"], replayed["per_frame"]
