@@ -12,13 +12,12 @@ import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal, Sequence
 
 import numpy as np
 
-from agent.kernel.config_error import ConfigError
-
-from agent.kernel.validation import build, read_yaml, section, spec
+from agent.kernel.config_error import MISSING, ConfigError, shown
+from agent.kernel.validation import build, check_kind, invalid, read_yaml, section, spec
 
 FacadeTexture = Literal["brick", "plaster", "glass"]
 GroundTexture = Literal["asphalt", "pavers"]
@@ -26,20 +25,26 @@ OccluderTexture = Literal["bark", "foliage", "metal", "van", "concrete"]
 HersheyFont = Literal["FONT_HERSHEY_SIMPLEX", "FONT_HERSHEY_PLAIN", "FONT_HERSHEY_DUPLEX", "FONT_HERSHEY_COMPLEX",
                       "FONT_HERSHEY_TRIPLEX", "FONT_HERSHEY_COMPLEX_SMALL", "FONT_HERSHEY_SCRIPT_SIMPLEX",
                       "FONT_HERSHEY_SCRIPT_COMPLEX"]
-Colour = tuple[int, int, int]
-Point = tuple[float, float]
+# Every number in a world has a range, so that a typo (1e300, a 400-digit integer) is refused here rather than met
+# by the renderer or the planner: a world is a street, within 10 km of its origin and at most 200 m high.
+MAX_COORDINATE_M = 10_000.0
+Coordinate = Annotated[float, spec(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M,
+                                   doc="metres from the world's origin: a street lies within 10 km of it")]
+Channel = Annotated[int, spec(ge=0, le=255, doc="one colour channel, 0..255")]
+Colour = tuple[Channel, Channel, Channel]  # blue, green, red
+Point = tuple[Coordinate, Coordinate]
+MAX_GRID_NODES = 10_000  # the shipped street has 308; each node is checked for being walkable as the file loads
+# The renderer textures a facade in one piece, 96 px a metre, in an atlas 8192 px wide (mocks/renderer.py,
+# mocks/textures.py): a longer front is several facades. The shipped street's longest is 68 m.
+MAX_FACADE_LENGTH_M = 80.0
 
 _GEOMETRY_TOLERANCE_M = 1e-6
 
 
-def _check_colour(name: str, value: Colour | None) -> None:
-    if value is not None and not all(0 <= c <= 255 for c in value):
-        raise ValueError(f"{name} = {list(value)}: expected three integers 0..255 (blue, green, red)")
-
-
 @section
 class Facade:
-    """A vertical wall from `start` to `end` (top view), `height_m` tall, outward normal to the right."""
+    """A vertical wall from `start` to `end` (top view, 5 cm to 80 m apart), `height_m` tall, outward normal to the
+    right."""
 
     name: str
     start: Point
@@ -51,8 +56,11 @@ class Facade:
 
     def __post_init__(self) -> None:
         if self.length_m < 0.05:
-            raise ValueError(f"facade {self.name!r}: start and end are {self.length_m:.3f} m apart (need >= 0.05 m)")
-        _check_colour("color_bgr", self.color_bgr)
+            raise invalid("", MISSING, f"facade {shown(self.name)}: start and end are {self.length_m:.3f} m apart "
+                                       "(need >= 0.05 m)")
+        if self.length_m > MAX_FACADE_LENGTH_M:
+            raise invalid("", MISSING, f"facade {shown(self.name)} is {self.length_m:.1f} m long: the simulator draws "
+                                       f"at most {MAX_FACADE_LENGTH_M:g} m (make it several facades)")
 
     @property
     def length_m(self) -> float:
@@ -77,7 +85,8 @@ class SignSpec:
     name: str
     text: str
     facade: str
-    along_m: float = spec(ge=0, doc="from the facade's start to the sign centre, along the facade")
+    along_m: float = spec(ge=0, le=MAX_FACADE_LENGTH_M,
+                          doc="from the facade's start to the sign centre, along the facade")
     center_height_m: float = spec(gt=0, le=100, doc="height of the sign centre above the ground")
     width_m: float = spec(gt=0, le=50)
     height_m: float = spec(gt=0, le=20)
@@ -86,10 +95,6 @@ class SignSpec:
     font: HersheyFont = "FONT_HERSHEY_DUPLEX"
     bold: bool = False
     poi: bool = False
-
-    def __post_init__(self) -> None:
-        _check_colour("background_bgr", self.background_bgr)
-        _check_colour("text_bgr", self.text_bgr)
 
 
 @dataclass(frozen=True)
@@ -155,17 +160,17 @@ class Occluder:
     yaw_deg: float = spec(0.0, ge=-360, le=360)
 
     def __post_init__(self) -> None:
-        _check_colour("color_bgr", self.color_bgr)
+        name = shown(self.name)
         if self.z_max_m <= self.z_min_m:
-            raise ValueError(f"occluder {self.name!r}: z_max_m {self.z_max_m} must be above z_min_m {self.z_min_m}")
+            raise invalid("z_max_m", self.z_max_m, f"occluder {name}: must be above z_min_m {self.z_min_m:g}")
         if self.shape == "cylinder" and self.radius_m is None:
-            raise ValueError(f"occluder {self.name!r}: a cylinder needs radius_m")
+            raise invalid("radius_m", MISSING, f"occluder {name}: a cylinder needs radius_m")
         if self.shape == "box" and (self.length_m is None or self.width_m is None):
-            raise ValueError(f"occluder {self.name!r}: a box needs length_m and width_m")
+            raise invalid("", MISSING, f"occluder {name}: a box needs length_m and width_m")
         unused = ("length_m", "width_m") if self.shape == "cylinder" else ("radius_m",)
         given = [k for k in unused if getattr(self, k) is not None]
         if given:
-            raise ValueError(f"occluder {self.name!r}: {', '.join(given)} does not apply to a {self.shape}")
+            raise invalid(given[0], MISSING, f"occluder {name}: {', '.join(given)} does not apply to a {self.shape}")
 
     @property
     def stands_on_ground(self) -> bool:
@@ -195,7 +200,11 @@ class Occluder:
         if self.shape == "cylinder":
             assert self.radius_m is not None
             return math.hypot(x - self.center[0], y - self.center[1]) <= self.radius_m
-        return _inside_polygon(self.box_corners(), x, y)
+        assert self.length_m is not None and self.width_m is not None
+        # beyond the corners' circle it is outside: most points are, and box_corners() costs more than this
+        if math.hypot(x - self.center[0], y - self.center[1]) > math.hypot(self.length_m, self.width_m) / 2 + 1e-6:
+            return False
+        return _inside_polygon(self.box_corners().tolist(), x, y)
 
 
 @section
@@ -203,14 +212,14 @@ class GroundZone:
     """An axis-aligned rectangle of the ground with its own texture (e.g. a paved sidewalk)."""
 
     texture: GroundTexture
-    x_min_m: float
-    y_min_m: float
-    x_max_m: float
-    y_max_m: float
+    x_min_m: Coordinate
+    y_min_m: Coordinate
+    x_max_m: Coordinate
+    y_max_m: Coordinate
 
     def __post_init__(self) -> None:
         if self.x_max_m <= self.x_min_m or self.y_max_m <= self.y_min_m:
-            raise ValueError("ground zone: x_max_m / y_max_m must be larger than x_min_m / y_min_m")
+            raise invalid("", MISSING, "ground zone: x_max_m / y_max_m must be larger than x_min_m / y_min_m")
 
 
 @section
@@ -238,10 +247,6 @@ class Sky:
     horizon_bgr: Colour = (236, 222, 208)
     zenith_bgr: Colour = (205, 150, 95)
 
-    def __post_init__(self) -> None:
-        _check_colour("horizon_bgr", self.horizon_bgr)
-        _check_colour("zenith_bgr", self.zenith_bgr)
-
 
 @section
 class StartGrid:
@@ -249,11 +254,16 @@ class StartGrid:
 
     origin: Point
     spacing_m: float = spec(gt=0, le=100)
-    count_x: int = spec(ge=1, le=10000)
-    count_y: int = spec(ge=1, le=10000)
+    count_x: int = spec(ge=1, le=MAX_GRID_NODES)
+    count_y: int = spec(ge=1, le=MAX_GRID_NODES)
     heading_count: int = spec(12, ge=1, le=360)
     heading_step_deg: float = spec(30.0, gt=0, le=360)
     first_heading_deg: float = spec(0.0, ge=-360, le=360)
+
+    def __post_init__(self) -> None:
+        if self.count_x * self.count_y > MAX_GRID_NODES:
+            raise invalid("", MISSING, f"count_x x count_y = {self.count_x * self.count_y} nodes: expected at most "
+                                       f"{MAX_GRID_NODES}")
 
     def nodes(self) -> list[tuple[float, float]]:
         """All nodes, x index fastest."""
@@ -278,28 +288,36 @@ class World:
     ground: Ground = field(default_factory=Ground)
     lighting: Lighting = field(default_factory=Lighting)
     sky: Sky = field(default_factory=Sky)
-    seed: int = spec(0, ge=0, doc="seed of the procedural textures")
+    seed: int = spec(0, ge=0, le=2**32 - 1, doc="seed of the procedural textures")
     _placed: dict[str, Sign] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.facades:
-            raise ValueError("facades: expected at least one facade")
+            raise invalid("facades", MISSING, "expected at least one facade")
         _unique("facades", [f.name for f in self.facades])
         _unique("signs", [s.name for s in self.signs])
         _unique("occluders", [o.name for o in self.occluders])
         if len(self.walkable_area) < 3 or abs(_polygon_area(np.array(self.walkable_area))) < 1e-6:
-            raise ValueError("walkable_area: expected a polygon of at least 3 points enclosing a non-zero area")
+            raise invalid("walkable_area", MISSING, "expected a polygon of at least 3 points enclosing a non-zero area")
         facades = {f.name: f for f in self.facades}
         placed = {}
         for i, s in enumerate(self.signs):
             placed[s.name] = _place_sign(s, facades, f"signs[{i}]")
         _check_no_overlap(self.signs)
         object.__setattr__(self, "_placed", placed)
-        for ix_iy, (x, y) in enumerate(self.start_grid.nodes()):
-            if not self.walkable(x, y):
+        nodes = self.start_grid.nodes()
+        # Calling walkable() for every node takes most of a world's load time: numpy first finds the few nodes
+        # near an occluder, and only those are given to it (the margin is far above rounding at 10 km).
+        points = np.array(nodes)
+        near = np.zeros(len(nodes), bool)
+        for o in self.occluders:
+            if o.stands_on_ground:
+                near |= o.distances(points) <= _GEOMETRY_TOLERANCE_M
+        for ix_iy, (x, y) in enumerate(nodes):
+            if not (self.walkable(x, y) if near[ix_iy] else _inside_polygon(self.walkable_area, x, y)):
                 ix, iy = ix_iy % self.start_grid.count_x, ix_iy // self.start_grid.count_x
-                raise ValueError(f"start_grid: node ({ix}, {iy}) at ({x:.2f}, {y:.2f}) is not walkable "
-                                 "(outside walkable_area or inside an occluder)")
+                raise invalid("start_grid", MISSING, f"node ({ix}, {iy}) at ({x:.2f}, {y:.2f}) is not walkable "
+                                                     "(outside walkable_area or inside an occluder)")
 
     def all_signs(self) -> list[Sign]:
         return list(self._placed.values())
@@ -324,7 +342,7 @@ class World:
 
     def walkable(self, x: float, y: float) -> bool:
         """Inside the walkable polygon and not inside an occluder standing on the ground."""
-        if not _inside_polygon(np.array(self.walkable_area), x, y):
+        if not _inside_polygon(self.walkable_area, x, y):
             return False
         return not any(o.stands_on_ground and o.contains(x, y) for o in self.occluders)
 
@@ -381,31 +399,43 @@ def optimal_viewpoint(sign: Sign, fy_px: float, image_height_px: int,
     return sign.x_m + z * n[0], sign.y_m + z * n[1], yaw
 
 
+# The keys every robot config has (agent.config.RobotConfig, which the mocks may not import): a file with them and
+# no key of a world is a robot config given as a world.
+ROBOT_CONFIG_KEYS = ("name", "camera", "base")
+
+
 def load_world(path: str | Path) -> World:
     """Load and validate a world file. Raises ConfigError naming file, key and value."""
     path = Path(path)
-    return build(World, read_yaml(path), str(path))
+    return world_from_data(read_yaml(path), str(path))
+
+
+def world_from_data(data: Any, source: str) -> World:
+    """A world from the plain data of a world file (as `read_yaml` returns it), checked as `load_world` checks it."""
+    check_kind(data, source, World, "a world file", {"a robot config": ROBOT_CONFIG_KEYS})
+    return build(World, data, source)
 
 
 def _unique(key: str, names: list[str]) -> None:
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
-        raise ValueError(f"{key}: duplicate name(s) {', '.join(repr(d) for d in dupes)}")
+        raise invalid(key, MISSING, f"duplicate name(s) {', '.join(shown(d) for d in dupes)}")
 
 
 def _place_sign(s: SignSpec, facades: dict[str, Facade], key: str) -> Sign:
     facade = facades.get(s.facade)
     if facade is None:
         near = difflib.get_close_matches(s.facade, list(facades), n=1)
-        hint = f" (did you mean {near[0]!r}?)" if near else ""
-        raise ValueError(f"{key}.facade = {s.facade!r}: no facade of that name{hint}")
+        hint = f" (did you mean {shown(near[0])}?)" if near else ""
+        raise invalid(f"{key}.facade", s.facade, f"no facade of that name{hint}")
     tol = _GEOMETRY_TOLERANCE_M
     if s.along_m - s.width_m / 2 < -tol or s.along_m + s.width_m / 2 > facade.length_m + tol:
-        raise ValueError(f"{key} {s.name!r}: along_m {s.along_m} +- width_m/2 {s.width_m / 2} leaves facade "
-                         f"{facade.name!r} (0..{facade.length_m:.3f} m)")
+        raise invalid(key, MISSING, f"sign {shown(s.name)}: along_m {s.along_m:g} +- width_m/2 {s.width_m / 2:g} "
+                                    f"leaves facade {shown(facade.name)} (0..{facade.length_m:.3f} m)")
     if s.center_height_m - s.height_m / 2 < -tol or s.center_height_m + s.height_m / 2 > facade.height_m + tol:
-        raise ValueError(f"{key} {s.name!r}: center_height_m {s.center_height_m} +- height_m/2 {s.height_m / 2} "
-                         f"leaves facade {facade.name!r} (0..{facade.height_m} m high)")
+        raise invalid(key, MISSING, f"sign {shown(s.name)}: center_height_m {s.center_height_m:g} +- height_m/2 "
+                                    f"{s.height_m / 2:g} leaves facade {shown(facade.name)} "
+                                    f"(0..{facade.height_m:g} m high)")
     centre = np.array(facade.start, float) + s.along_m * facade.direction
     n = facade.normal
     return Sign(name=s.name, text=s.text, is_poi=s.poi, facade=s.facade, along_m=s.along_m, width_m=s.width_m,
@@ -416,13 +446,14 @@ def _place_sign(s: SignSpec, facades: dict[str, Facade], key: str) -> Sign:
 
 def _check_no_overlap(signs: tuple[SignSpec, ...]) -> None:
     for i, a in enumerate(signs):
-        for b in signs[i + 1:]:
+        for j, b in enumerate(signs[i + 1:], start=i + 1):
             if a.facade != b.facade:
                 continue
             apart_s = abs(a.along_m - b.along_m) >= (a.width_m + b.width_m) / 2 - _GEOMETRY_TOLERANCE_M
             apart_z = abs(a.center_height_m - b.center_height_m) >= (a.height_m + b.height_m) / 2 - 1e-6
             if not (apart_s or apart_z):
-                raise ValueError(f"signs {a.name!r} and {b.name!r} overlap on facade {a.facade!r}")
+                raise invalid(f"signs[{j}]", MISSING, f"signs {shown(a.name)} and {shown(b.name)} overlap on facade "
+                                                      f"{shown(a.facade)}")
 
 
 def _polygon_area(p: np.ndarray) -> float:
@@ -449,8 +480,9 @@ def _segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
     return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
 
 
-def _inside_polygon(p: np.ndarray, x: float, y: float) -> bool:
-    """Even-odd rule; points on the boundary count as inside."""
+def _inside_polygon(p: Sequence[Sequence[float]], x: float, y: float) -> bool:
+    """Even-odd rule; points on the boundary count as inside. `p` holds Python floats: numpy scalars would make
+    this loop ten times slower, and a world's start grid runs it for every node."""
     inside = False
     n = len(p)
     for i in range(n):
@@ -470,4 +502,4 @@ def _on_segment(x0: float, y0: float, x1: float, y1: float, x: float, y: float) 
 
 
 __all__ = ["World", "Facade", "SignSpec", "Sign", "Occluder", "Ground", "GroundZone", "Lighting", "Sky",
-           "StartGrid", "load_world", "optimal_viewpoint", "optimal_distance_m", "ConfigError"]
+           "StartGrid", "load_world", "world_from_data", "optimal_viewpoint", "optimal_distance_m", "ConfigError"]

@@ -16,9 +16,10 @@ from agent.app.devices import BASE_DRIVERS, CAMERA_DRIVERS
 from agent.config import DepthConfig, RobotConfig
 from agent.kernel.camera_config import PinholeCameraConfig
 from agent.kernel.config_error import ConfigError
-from agent.kernel.validation import build, choice_of, read_yaml, schema_of, section
+from agent.kernel.validation import build, check_kind, choice_of, read_yaml, required_keys, schema_of, section
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
 from mocks.sim_perception import SimDepthErrorConfig
+from mocks.world import World
 
 # The shipped configs are package data (configs/__init__.py): found in a checkout and in an installed wheel alike.
 CONFIG_ROOT = Path(configs.__file__).resolve().parent
@@ -67,6 +68,7 @@ def load_robot_config(path: str | Path) -> RobotConfigFile:
     """Load and validate one robot config. Raises ConfigError naming file, key and value of every mistake."""
     path = Path(path)
     data = read_yaml(path)
+    check_kind(data, str(path), RobotConfigFile, "a robot config", {"a world file": required_keys(World)})
     if isinstance(data, dict) and "source" in data:
         raise ConfigError(str(path), "source", data["source"], "unknown key (the loader sets it to the file)")
     cfg = build(RobotConfigFile, {**data, "source": str(path)} if isinstance(data, dict) else data, str(path))

@@ -6,6 +6,10 @@ from typing import Any
 
 # Values echoed in messages are cut to this: a message is one line, whatever the file holds.
 MAX_SHOWN_CHARS = 60
+# ... and so are key paths (an unknown key may be of any length) and what was expected (a check may quote names
+# from the file), so that a line stays under 300 characters with any file name a person types.
+MAX_KEY_CHARS = 60
+MAX_EXPECTED_CHARS = 150
 
 
 class _Missing:
@@ -20,21 +24,31 @@ MISSING = _Missing()
 
 def shown(value: Any) -> str:
     """The value as a message shows it: its repr, cut to MAX_SHOWN_CHARS."""
-    text = repr(value)
-    return text if len(text) <= MAX_SHOWN_CHARS else text[:MAX_SHOWN_CHARS - 1] + "…"
+    return cut(repr(value), MAX_SHOWN_CHARS)
+
+
+def cut(text: str, limit: int) -> str:
+    """`text`, cut to `limit` characters with an ellipsis, on one line."""
+    text = " ".join(text.split()) if "\n" in text else text
+    return text if len(text) <= limit else text[:limit - 1] + "…"
 
 
 class ConfigError(ValueError):
     """Bad input in a config or world file. `str()` is the whole message for a person: one line per problem.
 
-    `source`, `key`, `value` and `expected` describe the first problem; `problems` holds them all.
+    `source`, `key`, `value` and `expected` describe the first problem; `problems` holds them all. The message
+    cuts the key, the value and what was expected to a line; the attributes keep them whole.
+
+    A section's own check (`__post_init__`) raises one with an empty `source` and a key relative to the section:
+    `validation.build` names the file and the whole key path.
     """
 
     def __init__(self, source: str, key: str, value: Any, expected: str) -> None:
         self.source, self.key, self.value, self.expected = source, key, value, expected
         self.problems: tuple[ConfigError, ...] = (self,)
-        where = f"{source}: {key}" if key else source
-        super().__init__(f"{where}{'' if value is MISSING else ' = ' + shown(value)}: {expected}")
+        where = f"{source}: {cut(key, MAX_KEY_CHARS)}" if key else source
+        super().__init__(f"{where}{'' if value is MISSING else ' = ' + shown(value)}: "
+                         f"{cut(expected, MAX_EXPECTED_CHARS)}")
 
     @classmethod
     def of(cls, problems: list["ConfigError"]) -> "ConfigError":

@@ -185,7 +185,7 @@ def test_minimal_world_loads(tmp_path):
     ({"facades__0__texture": "bricks"}, "facades[0].texture", "did you mean 'brick'"),
     ({"signs__0__font": "FONT_HERSHEY_DUPLX"}, "signs[0].font", "did you mean 'FONT_HERSHEY_DUPLEX'"),
     ({"facades__0__start": [1.0]}, "facades[0].start", "got 1 items"),
-    ({"signs__0__background_bgr": [0, 300, 0]}, "signs[0]", "0..255"),
+    ({"signs__0__background_bgr": [0, 300, 0]}, "signs[0].background_bgr[1]", "out of range: expected a value ≤ 255"),
 ])
 def test_field_errors_name_the_key_and_say_what_is_expected(tmp_path, changes, key, message):
     with pytest.raises(ConfigError) as err:
