@@ -18,7 +18,7 @@ from agent.kernel.camera_config import CameraConfig
 from agent.kernel.validation import section, spec
 from agent.kernel.wheel_base import WheelBaseConfig
 
-DepthSource = Literal["monocular", "stereo", "sim"]
+DepthSource = Literal["monocular", "stereo", "sim", "geometric"]
 PlanMethod = Method
 
 

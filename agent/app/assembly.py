@@ -63,6 +63,10 @@ def make_depth_estimator(cfg: RobotConfig, *, simulated: bool, seed: int = 0):
     from agent.perception.depth import FrameDepth, OnnxMonocularDepth
 
     source = cfg.depth.source
+    if source == "geometric":  # no model: vanishing lines, the ground under the camera's known height, board heights
+        from agent.perception.geometric import GeometricDepth
+
+        return GeometricDepth(cfg.camera.mount.z_m)
     if source in ("stereo", "sim"):
         if source == "sim" and not simulated:
             raise ConfigError(cfg.source, "depth.source", source, "'sim' depth exists only in the simulator; "

@@ -14,6 +14,7 @@ import os
 import re
 import signal
 import sys
+import typing
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -292,6 +293,9 @@ def _out_option(parser: argparse.ArgumentParser, default: Path, what: str) -> No
 
 def build_parser() -> argparse.ArgumentParser:
     from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
+    from agent.config import DepthSource
+
+    DEPTH_SOURCES = typing.get_args(DepthSource)
 
     p = _Parser(
         prog="gope",
@@ -355,7 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     _world_option(d, DEFAULT_WORLD)
     d.add_argument("--poi", default=None, help="target POI name (default: the nearest POI on the map)")
     d.add_argument("--start", default=None, metavar="X,Y,YAW_DEG", help="true start pose of the robot")
-    d.add_argument("--depth", choices=("monocular", "stereo", "sim"), default=None,
+    d.add_argument("--depth", choices=DEPTH_SOURCES, default=None,
                    help="override the config's depth source")
     d.add_argument("--method", choices=("exact", "paper"), default=None, help="override the planning method")
     d.add_argument("--base", choices=("sim", "dynamixel", "create2"), default=None,
@@ -420,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
     _robot_config_option(bv, DEFAULT_ROBOT_CONFIG)
     bv.add_argument("--method", choices=("exact", "paper", "both"), default="both",
                     help="planner to run; both = the paper's method beside ours (default both)")
-    bv.add_argument("--depth", choices=("monocular", "stereo", "sim"), default=None,
+    bv.add_argument("--depth", choices=DEPTH_SOURCES, default=None,
                     help="one depth source (default: the paper-versus-ours set)")
     bv.add_argument("--ablation", action="store_true", help="also run Table 2's ablations")
     bv.add_argument("--limit", type=int, default=None, help="a seeded sample of N pairs")

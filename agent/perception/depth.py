@@ -6,6 +6,8 @@
   (MiDaS / Depth Anything style: metres = 1 / (scale * out + shift)); resized back to the frame.
 - `OnnxNormals`: an ONNX network whose 3-channel output in [-1, 1] is a normal per pixel, taken to be in the OpenCV
   optical frame (x right, y down, z forward); resized back and renormalised.
+(The geometric source, which needs no model and measures the sign itself rather than a depth map, is
+agent.perception.geometric.)
 Both networks get the colour image as RGB, resized to their input size, scaled to [0, 1] and normalised with the
 given per-channel mean and standard deviation.
 """

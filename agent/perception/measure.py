@@ -13,12 +13,17 @@ the planner, not here.
   box (a box's own edges include the detector's margin, which is several pixels whatever the text size, so they
   overstate small, far text) and averaged; `sign_to_text` (the sign's height over its text's height, from the
   POI's template) turns it into the sign's height. Without it the ratio is the text's.
+
+A sign-geometry source (the geometric one) replaces the depth map: it is given the sign's place in the image
+(`SignImage`: its centre column, its height there, the ink's top and base lines) and returns the z-depth and the
+facade normal itself; bearing and height ratio are measured as above.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -26,6 +31,7 @@ import numpy as np
 from agent.geometry import PoiObservation
 from agent.perception.facade import (FacadeError, NormalEstimate, facade_points, fit_facade_normal,
                                      normal_from_estimate)
+from agent.perception.sources import SignGeometry, SignImage
 from agent.kernel.interfaces import Intrinsics
 
 MIN_VALID_DEPTH_PX = 5
@@ -40,6 +46,7 @@ STRIP_HALF_WIDTH_PX = 2.0      # columns either side of a strip's centre searche
 TEXT_GAP_SHARE = 0.15          # rows next to the text (its anti-aliasing) are not searched, share of its height
 MIN_EDGE_STEP = 12.0           # grey-level step per row below which there is no sign edge
 EDGE_SHARE = 0.5               # steps at least this share of the strongest count as the sign's edge
+MIN_HEIGHT_SIGMA_PX = 0.5      # a strip's ink height is not measured better than this
 
 
 class MeasureError(ValueError):
@@ -138,7 +145,10 @@ def text_extents(image: np.ndarray, quad: np.ndarray) -> list[tuple[float, np.nd
 def text_edge_heights(image: np.ndarray, quad: np.ndarray) -> tuple[float, float] | None:
     """Height in image pixels of the text's ink at the quad's left and right ends, or None when no ink is found:
     a line through the strips' heights along the box (on a plane the image height varies linearly along it)."""
-    extents = text_extents(image, quad)
+    return _edge_heights(text_extents(image, quad))
+
+
+def _edge_heights(extents: list[tuple[float, np.ndarray, np.ndarray]]) -> tuple[float, float] | None:
     if not extents:
         return None
     along = [a for a, _, _ in extents]
@@ -219,14 +229,51 @@ def perspective_centre_column(quad: np.ndarray, left_px: float, right_px: float)
     return x_left + (x_right - x_left) * left_px / (left_px + right_px)
 
 
-def measure_poi(image: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics, quad: np.ndarray,
-                normals: np.ndarray | None = None, sign_to_text: float | None = None) -> Measurement:
-    """The PoiObservation of the sign in `quad`, with a confidence in [0, 1]. Raises MeasureError (a reason for a
-    person) when it cannot be measured."""
-    edges = text_edge_heights(image, quad)
-    edge_source = "ink" if edges is not None else "box"
+def sign_image(image: np.ndarray, quad: np.ndarray, sign_to_text: float | None = None) -> SignImage:
+    """What a sign-geometry source is given of the sign in `quad` (see SignImage)."""
+    extents = text_extents(image, quad)
+    edges, edge_source = _edges_or_box(extents, quad)
+    return _sign_image(quad, extents, edges, edge_source, sign_to_text)
+
+
+def _edges_or_box(extents: list, quad: np.ndarray) -> tuple[tuple[float, float], str]:
+    edges = _edge_heights(extents)
     if edges is None:
-        edges = (float(np.linalg.norm(quad[3] - quad[0])), float(np.linalg.norm(quad[2] - quad[1])))
+        return (float(np.linalg.norm(quad[3] - quad[0])), float(np.linalg.norm(quad[2] - quad[1]))), "box"
+    return edges, "ink"
+
+
+def _sign_image(quad: np.ndarray, extents: list, edges: tuple[float, float], edge_source: str,
+                sign_to_text: float | None) -> SignImage:
+    """The height at the centre column: on a plane the image height is linear in the column, so where the
+    diagonals cross it is the harmonic mean of the two ends' heights. Its error: the strips' scatter about their
+    line, over the root of their number."""
+    ratio = sign_to_text or 1.0
+    centre = 2.0 * edges[0] * edges[1] / (edges[0] + edges[1])
+    heights = np.array([float(np.linalg.norm(bottom - top)) for _, top, bottom in extents])
+    if len(heights) > 2:
+        along = np.array([a for a, _, _ in extents])
+        scatter = float(np.std(heights - np.polyval(np.polyfit(along, heights, 1), along), ddof=2))
+        sigma = max(MIN_HEIGHT_SIGMA_PX, scatter) / math.sqrt(len(heights))
+    else:  # no line to scatter about: one strip's precision, or the box's whole margin
+        sigma = MIN_HEIGHT_SIGMA_PX if edge_source == "ink" else centre / 2.0
+    tops = np.array([top for _, top, _ in extents], np.float64).reshape(-1, 2)
+    bases = np.array([bottom for _, _, bottom in extents], np.float64).reshape(-1, 2)
+    return SignImage(quad, perspective_centre_column(quad, *edges), centre * ratio, sigma * ratio,
+                     sign_to_text is not None and edge_source == "ink", tops, bases)
+
+
+def measure_poi(image: np.ndarray, depth_m: np.ndarray | None, intrinsics: Intrinsics, quad: np.ndarray,
+                normals: np.ndarray | None = None, sign_to_text: float | None = None,
+                geometry: Callable[[SignImage], SignGeometry] | None = None) -> Measurement:
+    """The PoiObservation of the sign in `quad`, with a confidence in [0, 1]. With `geometry` (a sign-geometry
+    source's measurement of this frame) the z-depth and normal come from it and `depth_m` is not read. Raises
+    MeasureError (a reason for a person) when it cannot be measured."""
+    extents = text_extents(image, quad)
+    edges, edge_source = _edges_or_box(extents, quad)
+    if geometry is not None:
+        return _measure_geometry(image, intrinsics, _sign_image(quad, extents, edges, edge_source, sign_to_text),
+                                 geometry, normals, edges, edge_source, sign_to_text)
     u = perspective_centre_column(quad, *edges)
     beside = None  # the facade fit beside the sign, when the sign's own depth was too thin
     try:
@@ -259,3 +306,30 @@ def measure_poi(image: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics, 
                "normal_inlier_share": facade.inlier_share, "text_edges_px": edges, "text_height_source": edge_source,
                "sign_to_text": sign_to_text, "centre_column_px": u}
     return Measurement(observation, float(np.clip(depth_confidence * facade.confidence, 0.0, 1.0)), details)
+
+
+def _measure_geometry(image: np.ndarray, intrinsics: Intrinsics, sign: SignImage,
+                      geometry: Callable[[SignImage], SignGeometry], normals: np.ndarray | None,
+                      edges: tuple[float, float], edge_source: str, sign_to_text: float | None) -> Measurement:
+    """measure_poi with the z-depth and normal from a sign-geometry source (a normal estimator, when there is one,
+    still gives the normal)."""
+    try:
+        g = geometry(sign)
+    except ValueError as exc:
+        raise MeasureError(f"no geometry: {exc}") from None
+    u = sign.centre_column_px
+    poi_xy = (g.z_depth_m, -(u - intrinsics.cx) / intrinsics.fx * g.z_depth_m)
+    try:
+        facade = normal_from_estimate(normals, sign.quad, poi_xy) if normals is not None else g.normal
+    except FacadeError as exc:
+        raise MeasureError(f"no facade normal: {exc}") from None
+    sign_height = (edges[0] + edges[1]) / 2.0 * (sign_to_text or 1.0)
+    try:
+        observation = PoiObservation(bearing=bearing_rad(u, intrinsics), z_depth=g.z_depth_m, normal=facade.normal,
+                                     height_ratio=sign_height / image.shape[0], center_z_depth=g.center_z_depth_m)
+    except ValueError as exc:
+        raise MeasureError(f"inconsistent measurement: {exc}") from None
+    details = {"depth_source": "geometric", "normal_method": facade.method, "normal_confidence": facade.confidence,
+               "normal_points": facade.points, "normal_inlier_share": facade.inlier_share, "text_edges_px": edges,
+               "text_height_source": edge_source, "sign_to_text": sign_to_text, "centre_column_px": u, **g.details}
+    return Measurement(observation, float(np.clip(g.depth_confidence * facade.confidence, 0.0, 1.0)), details)

@@ -7,6 +7,7 @@ found, why not if not, and how long each stage took. `annotate` draws a sighting
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,9 +19,9 @@ import numpy as np
 from agent.config import PerceptionConfig
 from agent.geometry import PoiObservation
 from agent.perception.matching import EmbeddingModel, PoiMatch, PoiMatcher, PoiSpec
-from agent.perception.measure import MeasureError, Measurement, measure_poi, poi_depth
+from agent.perception.measure import MeasureError, Measurement, measure_poi, poi_depth, sign_image
 from agent.perception.models import ensure_models, onnx_session
-from agent.perception.sources import DepthEstimator, NormalEstimator
+from agent.perception.sources import DepthEstimator, NormalEstimator, SignGeometrySource
 from agent.perception.text_detection import TextBox, TextDetector
 from agent.perception.text_recognition import TextRecognizer
 from agent.kernel.interfaces import Frame
@@ -53,7 +54,8 @@ class Sighting:
 class Perception:
     """Text detection, recognition, POI matching and measurement over sessions created once and reused."""
 
-    def __init__(self, perception_cfg: PerceptionConfig, accept_score: float = 0.5, *, depth: DepthEstimator,
+    def __init__(self, perception_cfg: PerceptionConfig, accept_score: float = 0.5, *,
+                 depth: DepthEstimator | SignGeometrySource,
                  normals: NormalEstimator | None = None, models: Mapping[str, str | Path] | None = None) -> None:
         """`models` may give the model paths by name ("det", "rec", "embedding"); otherwise they come from the
         config (det_model, rec_model, embedding_model) or, for the OCR models, the verified model folder."""
@@ -113,20 +115,36 @@ class Perception:
         """A box that was not accepted, measured as if it were the POI's sign (None when it cannot be): where to
         look from to read it."""
         try:
-            return self._measure(frame, _checked_image(frame), candidate, poi, _Stopwatch({})).observation
+            return self.measure(frame, candidate, poi).observation
         except MeasureError:
             return None
+
+    def measure(self, frame: Frame, match: PoiMatch, poi: PoiSpec) -> Measurement:
+        """A matched box measured as the POI's sign. Raises MeasureError when it cannot be."""
+        return self._measure(frame, _checked_image(frame), match, poi, _Stopwatch({}))
 
     def _measure(self, frame: Frame, image: np.ndarray, match: PoiMatch, poi: PoiSpec, clock: "_Stopwatch"
                  ) -> Measurement:
         with clock("depth"):
-            depth = self.depth.depth(frame)
+            depth, geometry = None, None
+            if isinstance(self.depth, SignGeometrySource):  # measures the sign itself, in "measure"
+                geometry = functools.partial(self.depth.sign_geometry, frame, board_height_m=poi.sign_height_m)
+            else:
+                depth = self.depth.depth(frame)
             normals = self.normals.normals(frame) if self.normals is not None else None
         with clock("measure"):
-            return measure_poi(image, depth, frame.intrinsics, match.box.quad, normals, self.matcher.sign_to_text(poi))
+            return measure_poi(image, depth, frame.intrinsics, match.box.quad, normals, self.matcher.sign_to_text(poi),
+                               geometry)
 
     def candidate_range_m(self, frame: Frame, candidate: PoiMatch) -> float | None:
-        """z-depth of a candidate box that was not accepted (median over the box), None where depth has none."""
+        """z-depth of a candidate box that was not accepted (median over the box; for a sign-geometry source, from
+        the ground line under it), None where there is none."""
+        if isinstance(self.depth, SignGeometrySource):
+            try:
+                return self.depth.sign_geometry(frame, sign_image(_checked_image(frame), candidate.box.quad),
+                                                None).z_depth_m
+            except ValueError:
+                return None
         try:
             return poi_depth(self.depth.depth(frame), candidate.box.quad)[0]
         except MeasureError:

@@ -48,7 +48,8 @@ from agent.app.robot_config import display_path, load_robot_config
 from agent.state_machine import AgentOptions
 from mocks.world import World, load_world
 
-NORMALS_FOR_DEPTH = {"monocular": "sim", "stereo": "fit", "sim": "fit"}
+# geometric: the normal from the facade's vanishing lines, which the source measures itself
+NORMALS_FOR_DEPTH = {"monocular": "sim", "stereo": "fit", "sim": "fit", "geometric": "fit"}
 DEFAULT_DEPTHS = {"paper": ("monocular",), "exact": ("monocular", "stereo")}
 ABLATIONS = {"no-centralisation": {"centralize": False}, "no-rotation": {"rotate": False},
              "no-translation": {"translate": False}}
