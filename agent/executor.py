@@ -20,6 +20,7 @@ from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Any, Callable, Literal
 
+from agent.geometry import PathCommand
 from agent.kernel.clock import Clock
 from agent.config import ExecutorConfig, RobotConfig
 from agent.kernel.poses import Pose
@@ -331,7 +332,7 @@ class Executor:
         """Drive straight on the present heading by `distance_m` (negative: backwards)."""
         return self._run([("drive", _finite("distance_m", distance_m))]).primitives[0]
 
-    def execute(self, cmd: Any, *, include_center: bool = True) -> ExecutionReport:
+    def execute(self, cmd: PathCommand, *, include_center: bool = True) -> ExecutionReport:
         """Run a path command: [centring turn,] turn1, drive, turn2 (cmd.center_turn, .turn1, .distance, .turn2)."""
         amounts = {name: _finite(f"command.{name}", getattr(cmd, name))
                    for name in ("center_turn", "turn1", "distance", "turn2")}
