@@ -196,7 +196,7 @@ class Agent:
                       reason=sighting.reason, score=sighting.match.score if sighting.match else None,
                       text=sighting.match.text if sighting.match else None,
                       observation=observation_dict(sighting.observation), confidence=sighting.confidence,
-                      normal_confidence=sighting.details.get("normal_confidence"), timings_ms=sighting.timings_ms)
+                      normal_confidence=sighting.normal_confidence, timings_ms=sighting.timings_ms)
         if label and ctx.on_snapshot is not None:
             ctx.on_snapshot(Snapshot(label, frame, sighting))
         return sighting
@@ -364,7 +364,7 @@ class Agent:
             return State.SEARCH
         # A fit to the same facade from the same place must repeat, turned by the turn (a normal network's
         # per-image error need not)
-        if ctx.sighting.observation is not None and ctx.sighting.details.get("normal_method") == "fit":
+        if ctx.sighting.observation is not None and ctx.sighting.normal_method == "fit":
             ctx.normal_change_rad = _normal_change_rad(obs, ctx.sighting.observation, turn)
         return State.PLAN
 
@@ -398,7 +398,7 @@ class Agent:
         ctx, agent_cfg = self.ctx, self.ctx.cfg.agent
         if not ctx.options.refine or ctx.line_of_sight_driven:
             return None
-        confidence = ctx.sighting.details.get("normal_confidence")
+        confidence = ctx.sighting.normal_confidence
         if confidence is not None and confidence < agent_cfg.doubtful_normal_confidence:
             return (f"facade normal doubtful (fit confidence {confidence:.2f} < "
                     f"{agent_cfg.doubtful_normal_confidence:.2f})")

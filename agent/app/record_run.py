@@ -118,6 +118,7 @@ def recorder_for(run_dir: Path | None, record: bool, mount, *, real_time: bool) 
     a full queue drops (the control loop never waits for the disk); on a simulated clock it waits."""
     if run_dir is None or not record:
         return None
+    run_dir.mkdir(parents=True, exist_ok=True)
     recorder = RunRecorder(run_dir / RECORDING_NAME, max_bytes=DEFAULT_MAX_BYTES, wait_when_full=not real_time)
     recorder.static_camera_mount(0.0, mount.x_m, mount.y_m, mount.z_m, math.radians(mount.yaw_deg))
     return recorder

@@ -57,7 +57,9 @@ class MeasureError(ValueError):
 class Measurement:
     observation: PoiObservation
     confidence: float
-    details: dict = field(default_factory=dict)
+    normal_method: str  # how the facade normal was found: fit (from depth), estimator, vanishing (its lines)
+    normal_confidence: float
+    details: dict = field(default_factory=dict)  # diagnostics for evaluations and logs, not read by the agent
 
 
 def bearing_rad(u: float, intrinsics: Intrinsics) -> float:
@@ -305,7 +307,8 @@ def measure_poi(image: np.ndarray, depth_m: np.ndarray | None, intrinsics: Intri
                "normal_method": facade.method, "normal_confidence": facade.confidence, "normal_points": facade.points,
                "normal_inlier_share": facade.inlier_share, "text_edges_px": edges, "text_height_source": edge_source,
                "sign_to_text": sign_to_text, "centre_column_px": u}
-    return Measurement(observation, float(np.clip(depth_confidence * facade.confidence, 0.0, 1.0)), details)
+    return Measurement(observation, float(np.clip(depth_confidence * facade.confidence, 0.0, 1.0)), facade.method,
+                       facade.confidence, details)
 
 
 def _measure_geometry(image: np.ndarray, intrinsics: Intrinsics, sign: SignImage,
@@ -332,4 +335,5 @@ def _measure_geometry(image: np.ndarray, intrinsics: Intrinsics, sign: SignImage
     details = {"depth_source": "geometric", "normal_method": facade.method, "normal_confidence": facade.confidence,
                "normal_points": facade.points, "normal_inlier_share": facade.inlier_share, "text_edges_px": edges,
                "text_height_source": edge_source, "sign_to_text": sign_to_text, "centre_column_px": u, **g.details}
-    return Measurement(observation, float(np.clip(g.depth_confidence * facade.confidence, 0.0, 1.0)), details)
+    return Measurement(observation, float(np.clip(g.depth_confidence * facade.confidence, 0.0, 1.0)), facade.method,
+                       facade.confidence, details)

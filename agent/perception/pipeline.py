@@ -48,7 +48,9 @@ class Sighting:
     confidence: float
     timings_ms: dict[str, float]
     candidates: list[PoiMatch] = field(default_factory=list)
-    details: dict = field(default_factory=dict)
+    normal_method: str | None = None  # of a measured observation: see Measurement
+    normal_confidence: float | None = None
+    details: dict = field(default_factory=dict)  # the measurement's diagnostics
 
 
 class Perception:
@@ -109,7 +111,7 @@ class Perception:
             return Sighting(poi.name, True, reason, boxes, best, None, 0.0, timings, candidates)
         reason = f"matched {best.text!r} (score {best.score:.2f})"
         return Sighting(poi.name, True, reason, boxes, best, m.observation, best.score * m.confidence, timings,
-                        candidates, m.details)
+                        candidates, m.normal_method, m.normal_confidence, m.details)
 
     def measure_candidate(self, frame: Frame, candidate: PoiMatch, poi: PoiSpec) -> PoiObservation | None:
         """A box that was not accepted, measured as if it were the POI's sign (None when it cannot be): where to
