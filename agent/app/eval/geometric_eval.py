@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import re
 import sys
 import time
@@ -38,6 +37,7 @@ from typing import Any, Iterator
 import numpy as np
 import yaml
 
+from agent.app.eval.pool import evaluate
 from agent.app.eval.perception_eval import MIN_VISIBLE_FRACTION, View, owner_sign, sample_views
 from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
 from agent.kernel.config_error import ConfigError
@@ -338,13 +338,7 @@ def _run_view(task: tuple[int, View]) -> tuple[int, list[dict[str, Any]]]:
 
 
 def _results(tasks: list[tuple[int, View]], workers: int, config_path: Path, case: Case) -> Iterator[tuple]:
-    args = (str(config_path), case, workers > 1)
-    if workers <= 1:
-        _init_worker(*args)
-        yield from map(_run_view, tasks)
-        return
-    with multiprocessing.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=args) as pool:
-        yield from pool.imap_unordered(_run_view, tasks)
+    return evaluate(_run_view, tasks, workers, _init_worker, (str(config_path), case, workers > 1))
 
 
 def run(*, config_path: Path = DEFAULT_ROBOT_CONFIG, cases: tuple[Case, ...] = DEFAULT_CASES, views: int = 300,

@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import multiprocessing
 import sys
 import time
 from collections import Counter
@@ -51,6 +50,7 @@ from agent.kernel.config_error import ConfigError
 
 from agent.config import RobotConfig
 
+from agent.app.eval.pool import evaluate
 from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
 
 DEPTH_SOURCES = ("sim", "stereo")
@@ -402,13 +402,7 @@ def _run_view(task: tuple[int, View, tuple[str, ...]]) -> tuple[int, list[dict[s
 
 
 def _results(tasks: list[tuple], workers: int, config_path: Path, world_path: Path) -> Iterator[tuple]:
-    args = (str(config_path), str(world_path), workers > 1)
-    if workers <= 1:
-        _init_worker(*args)
-        yield from map(_run_view, tasks)
-        return
-    with multiprocessing.get_context("spawn").Pool(workers, initializer=_init_worker, initargs=args) as pool:
-        yield from pool.imap_unordered(_run_view, tasks)
+    return evaluate(_run_view, tasks, workers, _init_worker, (str(config_path), str(world_path), workers > 1))
 
 
 def run(*, config_path: Path = DEFAULT_ROBOT_CONFIG, world_path: Path = DEFAULT_WORLD, views: int = 300,
