@@ -213,13 +213,9 @@ def render_view(worlds, world_name, sign_name, distance_share, angle_deg, off_de
 VIEWS = [
     ("kwanjeong_sim", "Lotteria", 1.0, 40, 8), ("kwanjeong_sim", "Lotteria", 1.0, -40, -8),
     ("kwanjeong_sim", "Lotteria", 1.0, 0, 0), ("kwanjeong_sim", "Lotteria", 0.6, 15, 5),
-    ("kwanjeong_sim", "Lotteria", 1.6, -15, -5), ("kwanjeong_sim", "CU", 1.0, 40, 8),
-    ("kwanjeong_sim", "CU", 1.0, -40, -8), ("kwanjeong_sim", "Paris Baguette", 1.0, 0, 0),
-    ("kwanjeong_sim", "Paris Baguette", 0.6, 15, 5), ("kwanjeong_sim", "Paris Baguette", 1.6, -15, -5),
-    ("arcade_sim", "Morning Bakery", 1.0, 40, 8), ("arcade_sim", "Morning Bakery", 1.0, -40, -8),
-    ("arcade_sim", "Morning Bakery", 1.0, 0, 0), ("arcade_sim", "Morning Bakery", 1.6, -15, -5),
-    ("arcade_sim", "City Books", 1.0, 40, 8), ("arcade_sim", "City Books", 1.0, -40, -8),
-    ("arcade_sim", "Pharmacy", 1.0, 0, 0), ("arcade_sim", "Pharmacy", 1.6, -15, -5),
+    ("kwanjeong_sim", "Paris Baguette", 1.6, -15, -5), ("kwanjeong_sim", "CU", 1.0, -40, -8),
+    ("arcade_sim", "Morning Bakery", 1.0, 40, 8), ("arcade_sim", "Morning Bakery", 1.0, 0, 0),
+    ("arcade_sim", "City Books", 1.0, -40, -8), ("arcade_sim", "Pharmacy", 1.6, -15, -5),
     ("arcade_sim", "Grand Hotel", 1.0, 0, 0), ("arcade_sim", "Grand Hotel", 1.6, -15, -5),
 ]
 
