@@ -79,26 +79,25 @@ def _differs(a: Any, b: Any) -> bool:
 
 
 def _frames(path: Path) -> tuple[list[Frame], list[dict[str, Any]]]:
-    """The recorded frames in order, and the recorded events."""
-    images: dict[int, np.ndarray] = {}
-    infos: dict[int, Intrinsics] = {}
-    depth: dict[int, np.ndarray] = {}
-    normals: dict[int, np.ndarray] = {}
+    """The recorded frames in the order they were read, and the recorded events. A frame's parts (image, camera
+    info, depth, normals) are written one after another, so each part belongs to the image before it; stamps alone
+    would merge two frames read at the same simulated instant."""
+    parts: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
     for topic, ns, msg in read_recording(path):
         if topic == "/camera/image/compressed":
-            images[ns] = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
-        elif topic == "/camera/camera_info":
+            parts.append({"stamp_s": ns / 1e9,
+                          "color": cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)})
+        elif topic == "/camera/camera_info" and parts:
             k = list(msg.k)
-            infos[ns] = Intrinsics(msg.width, msg.height, k[0], k[4], k[2], k[5])
-        elif topic in ("/camera/depth", "/camera/normals"):
+            parts[-1]["intrinsics"] = Intrinsics(msg.width, msg.height, k[0], k[4], k[2], k[5])
+        elif topic in ("/camera/depth", "/camera/normals") and parts:
             channels = 3 if msg.encoding == "32FC3" else 1
             values = np.frombuffer(bytes(msg.data), "<f4").reshape(msg.height, msg.width, channels)
-            (normals if channels == 3 else depth)[ns] = values if channels == 3 else values[..., 0]
+            parts[-1].update({"normals": values} if channels == 3 else {"depth_m": values[..., 0]})
         elif topic == "/gope/events":
             events.append(json.loads(msg.data)["fields"])  # the run-log record as written
-    frames = [Frame(color=images[ns], intrinsics=infos[ns], stamp_s=ns / 1e9, depth_m=depth.get(ns),
-                    normals=normals.get(ns)) for ns in sorted(images) if ns in infos]
+    frames = [Frame(**p) for p in parts if "intrinsics" in p]
     return frames, events
 
 
