@@ -16,7 +16,7 @@ from typing import Any, Callable
 import numpy as np
 
 from agent.kernel import interrupts
-from agent.config import RobotConfig
+from agent.config import PlannerConfig, RobotConfig
 from agent.executor import ExecutionFault, ExecutionReport, Executor
 from agent.geometry import CameraMount, PathCommand, PoiObservation, bearing_from_column, facing_normal, plan_path
 from agent.kernel.poses import compose, wrap_angle
@@ -174,9 +174,9 @@ class Agent:
         self.ctx.reason = reason
         return State.FAILED
 
-    def _plan(self, obs: PoiObservation, *, center: bool) -> PathCommand:
-        planner = self.ctx.cfg.planner
-        return plan_path(obs, planner.optimal_ratio, mount=self.ctx.mount, method=planner.method, center=center)
+    def _plan(self, obs: PoiObservation, *, center: bool, along_line_of_sight: bool = False) -> PathCommand:
+        return plan_command(obs, self.ctx.cfg.planner, self.ctx.mount, center=center,
+                            along_line_of_sight=along_line_of_sight)
 
     def _unplannable(self, reason: str) -> State:
         """A measurement the planner refuses (e.g. an edge-on normal): with refinement, look again, bounded."""
@@ -377,7 +377,7 @@ class Agent:
         try:
             cmd = self._plan(obs, center=False)
             if doubt:
-                leg = self._plan(replace(obs, normal=_facing_camera(obs)), center=False)
+                leg = self._plan(obs, center=False, along_line_of_sight=True)
                 if leg.distance >= MIN_LINE_OF_SIGHT_LEG_M:
                     ctx.line_of_sight_driven = True
                     ctx.log.event("doubtful_normal", f"  {doubt}: along the line of sight first, "
@@ -490,6 +490,16 @@ class _Candidate:
     score: float
     heading_rad: float
     range_m: float | None
+
+
+def plan_command(obs: PoiObservation, planner: PlannerConfig, mount: CameraMount, *, center: bool = False,
+                 along_line_of_sight: bool = False) -> PathCommand:
+    """The planner's command for one observation. `along_line_of_sight` keeps the viewpoint's distance but puts
+    the viewpoint on the line of sight: PLAN's first leg when the facade normal is doubtful (a replay re-plans
+    with this too)."""
+    if along_line_of_sight:
+        obs = replace(obs, normal=_facing_camera(obs))
+    return plan_path(obs, planner.optimal_ratio, mount=mount, method=planner.method, center=center)
 
 
 def _facing_camera(obs: PoiObservation) -> tuple[float, float]:

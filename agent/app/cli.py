@@ -123,7 +123,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     else:
         changed = ", ".join(f"{k} {n}" for k, n in result["changed"].items() if n) or "nothing"
         print(f"{result['replayed']} of {result['observations']} observations replayed on {result['frames']} "
-              f"recorded frames: {result['identical']} identical; changed: {changed}")
+              f"recorded frames: {result['identical']} identical; changed: {changed}; "
+              f"{result['plans_identical']} of {result['plans']} planned commands identical")
     return 0
 
 
@@ -383,8 +384,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="run perception again on a recorded dry-run's frames",
                         description="Perception on the frames of RUN_DIR/run.mcap, frame by frame beside what the run "
-                                    "measured (match, score, bearing, z-depth, normal, height ratio), and what "
-                                    "changed. With the run's own config the numbers are the same; give --config to "
+                                    "measured (match, score, bearing, z-depth, normal, height ratio), every "
+                                    "planned command re-planned from the replayed look, and what changed. With the run's own config the numbers are the same; give --config to "
                                     "see what a changed setting would have done, without driving again.")
     rp.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run folder holding run.mcap")
     rp.add_argument("--config", type=Path, default=None, help="robot config to replay with (default: the run's)")

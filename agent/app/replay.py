@@ -20,12 +20,14 @@ import numpy as np
 from agent.app.record_run import RECORDING_NAME
 from agent.app.recording import read_recording
 from agent.kernel.config_error import MISSING, ConfigError
+from agent.geometry import CameraMount, PoiObservation
 from agent.kernel.interfaces import Frame, Intrinsics
-from agent.state_machine import observation_dict
+from agent.state_machine import observation_dict, plan_command
 
 # Measurements this close count as the same (the log rounds nothing, JSON keeps 17 digits).
 SAME_TOLERANCE = 1e-6
 COMPARED = ("found", "score", "bearing_deg", "z_depth_m", "normal_yaw_deg", "height_ratio")
+PLANNED = ("turn1_deg", "distance_m", "turn2_deg")  # the centring turn is CENTRALIZE's, not the plan's
 
 
 @dataclass
@@ -35,6 +37,23 @@ class FrameReplay:
     recorded: dict[str, Any]
     replayed: dict[str, Any]
     changed: list[str] = field(default_factory=list)
+
+
+@dataclass
+class PlanReplay:
+    index: int
+    stamp_s: float
+    observation: int  # the observation the plan was made from (its index in the run's observations)
+    line_of_sight: bool  # the run found the normal doubtful and planned along the line of sight first
+    recorded: dict[str, Any]
+    replayed: dict[str, Any] | None  # None: the replayed observation found or measured nothing to plan from
+    error: str | None = None
+    changed: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"index": self.index, "stamp_s": self.stamp_s, "observation": self.observation,
+                "line_of_sight": self.line_of_sight, "recorded": self.recorded, "replayed": self.replayed,
+                "error": self.error, "changed": self.changed}
 
 
 def _simulated(cfg, world_path: Path, start: dict[str, Any]):
@@ -76,6 +95,38 @@ def _differs(a: Any, b: Any) -> bool:
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
         return abs(a - b) > SAME_TOLERANCE
     return a != b
+
+
+def _command(entry: dict[str, Any]) -> dict[str, Any]:
+    return {k: entry[k] for k in PLANNED}
+
+
+def _replan(events: list[dict[str, Any]], observations: list[PoiObservation | None], cfg) -> list[PlanReplay]:
+    """Every recorded PLAN again, from the replayed observation it was made from, with the replay's planner. The
+    run's choice of leg is kept: where it found the normal doubtful, the replay plans along the line of sight too
+    (that choice depends on the looks before, which a frame-by-frame replay does not re-decide)."""
+    mount = CameraMount.from_config(cfg.camera.mount)
+    rows: list[PlanReplay] = []
+    seen, line_of_sight = -1, False
+    for e in events:
+        if e["event"] == "observation":
+            seen, line_of_sight = seen + 1, False
+        elif e["event"] == "doubtful_normal":
+            line_of_sight = True
+        elif e["event"] == "plan":
+            row = PlanReplay(len(rows), e["t_s"], seen, line_of_sight, _command(e["command"]), None)
+            obs = observations[seen] if 0 <= seen < len(observations) else None
+            if obs is None:
+                row.error = "nothing to plan from: the replayed look measured no POI"
+            else:
+                try:
+                    row.replayed = _command(plan_command(obs, cfg.planner, mount,
+                                                         along_line_of_sight=line_of_sight).as_dict())
+                except ValueError as exc:
+                    row.error = f"cannot plan from this view: {exc}"
+            row.changed = [k for k in PLANNED if row.replayed is None or _differs(row.recorded[k], row.replayed[k])]
+            rows.append(row)
+    return rows
 
 
 def _frames(path: Path) -> tuple[list[Frame], list[dict[str, Any]]]:
@@ -120,8 +171,10 @@ def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
                                                                            method=start["method"])
     perception, pois = (_simulated(cfg, world_path, start) if "world" in start else _on_robot(cfg))
     rows: list[FrameReplay] = []
+    measured: list[PoiObservation | None] = []
     for i, (frame, recorded) in enumerate(zip(frames, observations)):
         sighting = perception.observe(frame, pois[recorded["poi"]], thorough=recorded.get("thorough", False))
+        measured.append(sighting.observation)
         mine = _summary(sighting.found, sighting.match.score if sighting.match else None,
                         observation_dict(sighting.observation))
         theirs = _summary(recorded["found"], recorded.get("score"), recorded.get("observation"))
@@ -130,11 +183,17 @@ def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
         if progress is not None:
             progress(_line(row))
     changed = [r for r in rows if r.changed]
+    plans = _replan(events, measured, cfg)
+    if progress is not None:
+        for plan in plans:
+            progress(_plan_line(plan))
     return {"run_dir": str(run_dir), "config": cfg.source, "frames": len(frames), "observations": len(observations),
             "replayed": len(rows), "identical": len(rows) - len(changed),
             "changed": {k: sum(k in r.changed for r in rows) for k in COMPARED},
             "per_frame": [{"index": r.index, "stamp_s": r.stamp_s, "recorded": r.recorded, "replayed": r.replayed,
-                           "changed": r.changed} for r in rows]}
+                           "changed": r.changed} for r in rows],
+            "plans": len(plans), "plans_identical": sum(not p.changed for p in plans),
+            "per_plan": [p.as_dict() for p in plans]}
 
 
 def _fmt(s: dict[str, Any]) -> str:
@@ -151,3 +210,15 @@ def _line(row: FrameReplay) -> str:
     same = "same" if not row.changed else "changed: " + ", ".join(row.changed)
     return (f"frame {row.index:3d} t {row.stamp_s:7.2f} s  recorded {_fmt(row.recorded)}  |  "
             f"replay {_fmt(row.replayed)}  [{same}]")
+
+
+def _fmt_command(c: dict[str, Any]) -> str:
+    return f"turn {c['turn1_deg']:+.1f}°, drive {c['distance_m']:.2f} m, turn {c['turn2_deg']:+.1f}°"
+
+
+def _plan_line(plan: PlanReplay) -> str:
+    mine = _fmt_command(plan.replayed) if plan.replayed is not None else plan.error
+    same = "same" if not plan.changed else "changed: " + ", ".join(plan.changed)
+    leg = " (line of sight)" if plan.line_of_sight else ""
+    return (f"plan {plan.index:2d} t {plan.stamp_s:7.2f} s{leg}  recorded {_fmt_command(plan.recorded)}  |  "
+            f"replay {mine}  [{same}]")

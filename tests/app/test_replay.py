@@ -81,6 +81,22 @@ def test_replay_with_the_runs_config_reproduces_every_observation(run):
     assert result["replayed"] == result["observations"] == result["frames"] > 0
     assert result["identical"] == result["replayed"], [r for r in result["per_frame"] if r["changed"]]
     assert any(r["recorded"]["found"] for r in result["per_frame"])
+    events = [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines()]
+    assert result["plans"] == sum(e["event"] == "plan" for e in events) >= 1
+    assert result["plans_identical"] == result["plans"], [p for p in result["per_plan"] if p["changed"]]
+
+
+def test_replay_with_another_planner_re_plans_from_the_same_observations(run, tmp_path):
+    _, run_dir, _ = run
+    data = yaml.safe_load(DEFAULT_ROBOT_CONFIG.read_text())
+    data.setdefault("planner", {})["optimal_ratio"] = 0.14  # a larger sign in the final view: a nearer viewpoint
+    changed = tmp_path / "nearer.yaml"
+    changed.write_text(yaml.safe_dump(data))
+    result = replay(run_dir, config_path=changed, world_path=DEFAULT_WORLD)
+    assert result["identical"] == result["replayed"]  # perception is untouched by the planner
+    assert result["plans"] >= 1 and result["plans_identical"] == 0
+    for plan in result["per_plan"]:
+        assert plan["replayed"]["distance_m"] != pytest.approx(plan["recorded"]["distance_m"], abs=0.05)
 
 
 def test_replay_with_another_config_says_what_changed(run, tmp_path):
