@@ -114,8 +114,12 @@ def cmd_config_schema(args: argparse.Namespace) -> int:
 # --- gope replay -------------------------------------------------------------------------------------------------
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from agent.app.record_run import RECORDING_NAME
     from agent.app.replay import replay
+    from agent.app.replay_folder import run_folders
 
+    if args.run_dir.is_dir() and not (args.run_dir / RECORDING_NAME).exists() and run_folders(args.run_dir):
+        return _replay_folder(args)
     result = replay(args.run_dir, config_path=args.config, world_path=args.world,
                     progress=None if args.json else print)
     if args.json:
@@ -126,6 +130,33 @@ def cmd_replay(args: argparse.Namespace) -> int:
               f"recorded frames: {result['identical']} identical; changed: {changed}; "
               f"{result['plans_identical']} of {result['plans']} planned commands identical")
     return 0
+
+
+def _replay_folder(args: argparse.Namespace) -> int:
+    from agent.app.replay_folder import replay_folder
+
+    result = replay_folder(args.run_dir, config_path=args.config, world_path=args.world,
+                           progress=lambda line: print(line, file=sys.stderr))
+    if args.json:
+        _print_json(result)
+        return 0
+    rec, rep = result["recorded"], result["replayed"]
+    print(f"{result['runs']} runs ({result['runs_with_truth']} with the simulator's truth): "
+          f"{result['looks_identical']} of {result['looks']} looks and {result['plans_identical']} of "
+          f"{result['plans']} plans the same as recorded")
+    print(f"{'POI':20s} {'runs':>4s}  {'paper %':>15s}  {'strict %':>15s}  {'template %':>15s}   recorded -> replayed")
+    for poi in result["pois"]:
+        a, b = rec["per_poi"][poi], rep["per_poi"][poi]
+        cells = [f"{_pct(a[k])} -> {_pct(b[k])}" for k in ("distance_accuracy_paper", "distance_accuracy_strict",
+                                                            "template_accuracy")]
+        print(f"{poi:20s} {a['pair_count']:4d}  " + "  ".join(f"{c:>15s}" for c in cells))
+    for skipped in result["skipped"]:
+        print(f"skipped {skipped['run_dir']}: {skipped['why']}")
+    return 0
+
+
+def _pct(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
 
 
 # --- gope plan ---------------------------------------------------------------------------------------------------
@@ -387,7 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
                                     "measured (match, score, bearing, z-depth, normal, height ratio), every "
                                     "planned command re-planned from the replayed look, and what changed. With the run's own config the numbers are the same; give --config to "
                                     "see what a changed setting would have done, without driving again.")
-    rp.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run folder holding run.mcap")
+    rp.add_argument("run_dir", type=Path, metavar="RUN_DIR",
+                    help="a run folder holding run.mcap, or a folder of run folders: then the per-POI figures "
+                         "(paper / strict distance accuracy, template accuracy) recorded and replayed, as the "
+                         "benchmark reports them")
     rp.add_argument("--config", type=Path, default=None, help="robot config to replay with (default: the run's)")
     _world_option(rp, DEFAULT_WORLD)
     _json_option(rp)

@@ -489,13 +489,15 @@ def _complete_length(stream: io.BufferedReader) -> int:
     return end
 
 
-def read_recording(path: str | os.PathLike[str]) -> Iterator[tuple[str, int, Any]]:
-    """(topic, log_time_ns, decoded message) for every message in the file, in the order written. Reads a file
-    whose recorder was killed up to its last complete chunk."""
+def read_recording(path: str | os.PathLike[str],
+                   topics: Sequence[str] | None = None) -> Iterator[tuple[str, int, Any]]:
+    """(topic, log_time_ns, decoded message) for every message in the file (or on `topics`), in the order written.
+    Reads a file whose recorder was killed up to its last complete chunk."""
     with open(path, "rb") as stream:
         reader = make_reader(_CompleteRecords(stream), decoder_factories=[DecoderFactory()])
         try:
-            for _schema, channel, message, decoded in reader.iter_decoded_messages(log_time_order=False):
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics,
+                                                                                   log_time_order=False):
                 yield channel.topic, message.log_time, decoded
         except EndOfFile:  # the cut end of an unfinished file
             return

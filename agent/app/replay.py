@@ -27,6 +27,8 @@ from agent.state_machine import observation_dict, plan_command
 # Measurements this close count as the same (the log rounds nothing, JSON keeps 17 digits).
 SAME_TOLERANCE = 1e-6
 COMPARED = ("found", "score", "bearing_deg", "z_depth_m", "normal_yaw_deg", "height_ratio")
+REPLAYED_TOPICS = ("/camera/image/compressed", "/camera/camera_info", "/camera/depth", "/camera/normals",
+                   "/gope/events", "/sim/true_pose")
 PLANNED = ("turn1_deg", "distance_m", "turn2_deg")  # the centring turn is CENTRALIZE's, not the plan's
 
 
@@ -49,11 +51,13 @@ class PlanReplay:
     replayed: dict[str, Any] | None  # None: the replayed observation found or measured nothing to plan from
     error: str | None = None
     changed: list[str] = field(default_factory=list)
+    true_pose: tuple[float, float, float] | None = None  # the base's, when the plan was made (simulator runs)
 
     def as_dict(self) -> dict[str, Any]:
         return {"index": self.index, "stamp_s": self.stamp_s, "observation": self.observation,
                 "line_of_sight": self.line_of_sight, "recorded": self.recorded, "replayed": self.replayed,
-                "error": self.error, "changed": self.changed}
+                "error": self.error, "changed": self.changed,
+                "true_pose": list(self.true_pose) if self.true_pose else None}
 
 
 def _simulated(cfg, world_path: Path, start: dict[str, Any]):
@@ -129,13 +133,26 @@ def _replan(events: list[dict[str, Any]], observations: list[PoiObservation | No
     return rows
 
 
-def _frames(path: Path) -> tuple[list[Frame], list[dict[str, Any]]]:
-    """The recorded frames in the order they were read, and the recorded events. A frame's parts (image, camera
-    info, depth, normals) are written one after another, so each part belongs to the image before it; stamps alone
-    would merge two frames read at the same simulated instant."""
+@dataclass
+class Recorded:
+    frames: list[Frame]
+    events: list[dict[str, Any]]
+    true_poses: list[tuple[float, float, float, float]]  # (stamp s, x, y, yaw): the simulator's, empty on a robot
+
+    def true_pose_at(self, stamp_s: float) -> tuple[float, float, float] | None:
+        """The last true base pose recorded at or before `stamp_s`."""
+        before = [p[1:] for p in self.true_poses if p[0] <= stamp_s]
+        return before[-1] if before else None
+
+
+def _recorded(path: Path) -> Recorded:
+    """The recorded frames in the order they were read, the recorded events and the true poses. A frame's parts
+    (image, camera info, depth, normals) are written one after another, so each part belongs to the image before
+    it; stamps alone would merge two frames read at the same simulated instant."""
     parts: list[dict[str, Any]] = []
     events: list[dict[str, Any]] = []
-    for topic, ns, msg in read_recording(path):
+    truth: list[tuple[float, float, float, float]] = []
+    for topic, ns, msg in read_recording(path, topics=REPLAYED_TOPICS):
         if topic == "/camera/image/compressed":
             parts.append({"stamp_s": ns / 1e9,
                           "color": cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)})
@@ -148,8 +165,10 @@ def _frames(path: Path) -> tuple[list[Frame], list[dict[str, Any]]]:
             parts[-1].update({"normals": values} if channels == 3 else {"depth_m": values[..., 0]})
         elif topic == "/gope/events":
             events.append(json.loads(msg.data)["fields"])  # the run-log record as written
-    frames = [Frame(**p) for p in parts if "intrinsics" in p]
-    return frames, events
+        elif topic == "/sim/true_pose":
+            q = msg.pose.orientation
+            truth.append((ns / 1e9, msg.pose.position.x, msg.pose.position.y, 2.0 * math.atan2(q.z, q.w)))
+    return Recorded([Frame(**p) for p in parts if "intrinsics" in p], events, truth)
 
 
 def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
@@ -161,7 +180,8 @@ def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
     path = Path(run_dir) / RECORDING_NAME
     if not path.is_file():
         raise ConfigError(str(run_dir), "", MISSING, f"no {RECORDING_NAME} here (was the run made with --no-record?)")
-    frames, events = _frames(path)
+    recording = _recorded(path)
+    frames, events = recording.frames, recording.events
     start = next((e for e in events if e["event"] == "start"), None)
     if start is None or "config" not in start:
         raise ConfigError(str(path), "/gope/events", MISSING, "no start event with the run's config: not a run "
@@ -184,10 +204,12 @@ def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
             progress(_line(row))
     changed = [r for r in rows if r.changed]
     plans = _replan(events, measured, cfg)
+    for plan in plans:
+        plan.true_pose = recording.true_pose_at(plan.stamp_s)
     if progress is not None:
         for plan in plans:
             progress(_plan_line(plan))
-    return {"run_dir": str(run_dir), "config": cfg.source, "frames": len(frames), "observations": len(observations),
+    return {"run_dir": str(run_dir), "config": cfg.source, "recorded_config": start["config"], "frames": len(frames), "observations": len(observations),
             "replayed": len(rows), "identical": len(rows) - len(changed),
             "changed": {k: sum(k in r.changed for r in rows) for k in COMPARED},
             "per_frame": [{"index": r.index, "stamp_s": r.stamp_s, "recorded": r.recorded, "replayed": r.replayed,
