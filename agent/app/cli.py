@@ -389,8 +389,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "faster than real time, and writes a run folder with images, map and log.")
     _robot_config_option(d, DEFAULT_ROBOT_CONFIG)
     _world_option(d, DEFAULT_WORLD)
-    d.add_argument("--poi", default=None, help="target POI name (default: the nearest POI on the map)")
-    d.add_argument("--start", default=None, metavar="X,Y,YAW_DEG", help="true start pose of the robot")
+    d.add_argument("--poi", default=None,
+                   help="target POI name (default: the nearest POI on the map); without --start the run starts "
+                        "from a seeded pose of the start grid where this POI is in view")
+    d.add_argument("--start", default=None, metavar="X,Y,YAW_DEG",
+                   help="true start pose of the robot (default: a seeded pose of the world's start grid)")
     d.add_argument("--depth", choices=DEPTH_SOURCES, default=None,
                    help="override the config's depth source")
     d.add_argument("--method", choices=("exact", "paper"), default=None, help="override the planning method")

@@ -33,6 +33,7 @@ from agent.kernel.clock import Clock, RealClock, SimClock
 from agent.kernel.config_error import ConfigError
 from agent.config import RobotConfig
 from agent.app.robot_config import ROBOT_CONFIG_DIR, load_robot_config
+from agent.app.sim_starts import default_start, start_in_view, view_pois
 from agent.app.devices import BASE_DRIVERS
 from agent.executor import Executor
 from agent.kernel.poses import compose, wrap_angle
@@ -82,14 +83,6 @@ class SimSetup:
     def optimal_camera_pose(self, poi: str) -> tuple[float, float, float]:
         return optimal_viewpoint(self.world.sign(poi), self.intrinsics.fy, self.intrinsics.height,
                                  self.cfg.planner.optimal_ratio)
-
-
-def default_start(world: World, seed: int) -> tuple[float, float, float]:
-    """A seeded grid node and heading of the world's start grid."""
-    rng = np.random.default_rng(seed)
-    nodes, headings = world.start_nodes(), world.start_headings_rad()
-    x, y = nodes[int(rng.integers(len(nodes)))]
-    return x, y, headings[int(rng.integers(len(headings)))]
 
 
 @dataclass
@@ -308,16 +301,20 @@ def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tupl
     if poi is not None and poi not in {s.name for s in world.pois()}:
         known = ", ".join(s.name for s in world.pois())
         raise ConfigError(str(world_path), "pois", poi, f"no POI of that name in this world; known: {known}")
-    start_pose = (start[0], start[1], math.radians(start[2])) if start else default_start(world, seed)
-    if not world.walkable(start_pose[0], start_pose[1]):  # before the simulator is built: a typo answers at once
+    start_pose = (start[0], start[1], math.radians(start[2])) if start else None
+    if start_pose is not None and not world.walkable(start_pose[0], start_pose[1]):  # a typo answers at once
         raise ConfigError("--start", "", [round(v, 3) for v in start_pose], "outside the world's walkable area")
     sim = SimSetup.build(cfg, world)
+    if start_pose is None:
+        start_pose = default_start(world, seed) if poi is None else start_in_view(sim, poi, seed)
     run_dir = out_dir / f"dry-run-{time.strftime('%Y%m%d-%H%M%S')}-seed{seed}"
     run_dir.mkdir(parents=True, exist_ok=True)
     if echo and BASE_DRIVERS[cfg.base.driver].emulate is not None:
         echo(f"base: the real {cfg.base.driver} driver on an emulated {cfg.base.driver} bus, in real time")
     result = run_episode(sim, poi=poi, start=start_pose, seed=seed, run_dir=run_dir, echo=echo, fault=fault,
                          record=record)
+    if result.outcome != "done" and start is not None and poi is not None and poi not in view_pois(sim, start_pose):
+        result.reason += f" ({poi} is not in view from --start: leave --start out to start where it is)"
     if echo:
         for c in result.commands:
             echo("guidance: " + c["text"])

@@ -12,7 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
-from agent.app.eval.bench import Candidates, ViewCache, boxes_overlap, run_viewpoint_bench, select_pairs, select_variants
+from agent.app.eval.bench import Candidates, ViewCache, run_viewpoint_bench, select_pairs, select_variants
+from agent.app.sim_starts import boxes_overlap
 from agent.app.eval.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, collisions, failure_reasons, reached,
                                 summarise, template_matched)
 from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config

@@ -45,6 +45,7 @@ from agent.app.eval import bench_report
 from agent.kernel.config_error import ConfigError
 from agent.config import RobotConfig
 from agent.app.robot_config import display_path, load_robot_config
+from agent.app.sim_starts import START_FRAME_INDEX, view_pois
 from agent.state_machine import AgentOptions
 from mocks.world import World, load_world
 
@@ -54,7 +55,6 @@ DEFAULT_DEPTHS = {"paper": ("monocular",), "exact": ("monocular", "stereo")}
 ABLATIONS = {"no-centralisation": {"centralize": False}, "no-rotation": {"rotate": False},
              "no-translation": {"translate": False}}
 TEST_SET_VERSION = "1"  # bump when what makes a view qualify changes outside the hashed inputs
-START_FRAME_INDEX = 0  # the noise of the view the test set is decided on
 MAX_SEED = 2 ** 32  # the mock camera's seed range
 
 
@@ -146,24 +146,6 @@ class Candidates:
             return None
         return Pair(index, poi, view // len(self.headings), view % len(self.headings), self.start(view),
                     view_pois[poi])
-
-
-def boxes_overlap(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> bool:
-    """Do two (x0, y0, x1, y1) boxes share some area?"""
-    return min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1])
-
-
-def view_pois(sim, start: tuple[float, float, float]) -> dict[str, float]:
-    """POIs that qualify from this start pose, with their visible fractions: some of the sign is visible and a
-    detected text box overlaps its visible box."""
-    from mocks.mock_camera import camera_world_pose
-
-    render = sim.renderer.render(*camera_world_pose(*start, sim.cfg.camera.mount), noise=True,
-                                 frame_index=START_FRAME_INDEX)
-    boxes = sim.perception.detector.detect(render.color, sim.cfg.perception.detection_scales)
-    rects = [(*b.quad.min(axis=0), *b.quad.max(axis=0)) for b in boxes]
-    return {s.name: float(s.visible_fraction) for s in render.signs
-            if s.is_poi and s.visible_fraction > 0 and any(boxes_overlap(r, s.box) for r in rects)}
 
 
 def test_set_key(world_path: Path, cfg: RobotConfig) -> str:

@@ -2,7 +2,7 @@
 
     python -m agent.app.eval.random_starts [--starts 100] [--workers 2] [--depth sim] [--json]
 
-Each seed picks a random grid node and heading of the default world (agent.app.dry_run.default_start) and lets the
+Each seed picks a random grid node and heading of the default world (agent.app.sim_starts.default_start) and lets the
 agent choose the nearest POI, so unlike the benchmark the POI need not be in view at the start. For the `exact`
 and `paper` methods it prints the share of runs whose final camera is within 1 m and 15°, and within the paper's
 5 m and 60°, of the optimal viewpoint, and the outcomes.
@@ -23,7 +23,8 @@ _SIM = {}
 
 def _episode(args: tuple[str, str, int]) -> dict:
     from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
-    from agent.app.dry_run import SimSetup, default_start, run_episode
+    from agent.app.dry_run import SimSetup, run_episode
+    from agent.app.sim_starts import default_start
     from mocks.world import load_world
 
     method, depth, seed = args
