@@ -13,12 +13,12 @@ from dataclasses import field, replace
 from pathlib import Path
 from typing import Literal
 
+from agent.depth_source import DepthSource
 from agent.geometry import Method
 from agent.kernel.camera_config import CameraConfig
 from agent.kernel.validation import section, spec
 from agent.kernel.wheel_base import WheelBaseConfig
 
-DepthSource = Literal["monocular", "stereo", "sim", "geometric"]
 PlanMethod = Method
 
 

@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import TYPE_CHECKING, Literal, Sequence
 
-from agent.kernel.camera_config import Mount
 from agent.kernel.poses import rotate, wrap_angle
+
+if TYPE_CHECKING:  # pure math: `gope plan` must not pay for the config engine
+    from agent.kernel.camera_config import Mount
 
 Method = Literal["exact", "paper"]
 METHODS: tuple[str, ...] = ("exact", "paper")

@@ -14,7 +14,6 @@ import os
 import re
 import signal
 import sys
-import typing
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -300,7 +299,7 @@ def _json_option(parser: argparse.ArgumentParser, help: str = "machine-readable 
 
 
 def _world_option(parser: argparse.ArgumentParser, default: Path) -> None:
-    from agent.app.robot_config import display_path
+    from agent.kernel.config_error import display_path
 
     parser.add_argument("--world", type=Path, default=default, metavar="FILE",
                         help=f"simulated street, a world YAML file (default: {display_path(default)})")
@@ -308,7 +307,7 @@ def _world_option(parser: argparse.ArgumentParser, default: Path) -> None:
 
 def _robot_config_option(parser: argparse.ArgumentParser, default: Path | None = None) -> None:
     """--config, required when there is no default (the real-hardware commands never guess a robot)."""
-    from agent.app.robot_config import display_path
+    from agent.kernel.config_error import display_path
 
     shown = f" (default: {display_path(default)})" if default is not None else ""
     parser.add_argument("--config", type=Path, default=default, required=default is None, metavar="FILE",
@@ -324,10 +323,8 @@ def _out_option(parser: argparse.ArgumentParser, default: Path, what: str) -> No
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
-    from agent.config import DepthSource
-
-    DEPTH_SOURCES = typing.get_args(DepthSource)
+    from agent.depth_source import DEPTH_SOURCES
+    from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
 
     p = _Parser(
         prog="gope",

@@ -11,30 +11,18 @@ from dataclasses import field
 from pathlib import Path
 from typing import Any
 
-import configs
+# The shipped configs are package data (configs/__init__.py): found in a checkout and an installed wheel alike.
+# Named here too, beside the loader, for its callers.
+from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, ROBOT_CONFIG_DIR, WORLD_DIR  # noqa: F401
 from agent.app.devices import BASE_DRIVERS, CAMERA_DRIVERS
 from agent.config import DepthConfig, RobotConfig
 from agent.kernel.camera_config import PinholeCameraConfig
-from agent.kernel.config_error import ConfigError
+from agent.kernel.config_error import ConfigError, display_path  # noqa: F401  (for its callers)
 from agent.kernel.validation import build, check_kind, choice_of, read_yaml, required_keys, schema_of, section
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
 from mocks.sim_perception import SimDepthErrorConfig
 from mocks.world import World
 
-# The shipped configs are package data (configs/__init__.py): found in a checkout and in an installed wheel alike.
-CONFIG_ROOT = Path(configs.__file__).resolve().parent
-ROBOT_CONFIG_DIR = CONFIG_ROOT / "robots"
-WORLD_DIR = CONFIG_ROOT / "worlds"
-DEFAULT_ROBOT_CONFIG = ROBOT_CONFIG_DIR / "sim.yaml"
-DEFAULT_WORLD = WORLD_DIR / "kwanjeong_sim.yaml"
-
-
-def display_path(path: Path) -> str:
-    """A path as a user would type it: relative to the working directory when it lies below it."""
-    try:
-        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
-    except ValueError:
-        return str(path)
 
 
 @section

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
 from typing import Any
 
 # Values echoed in messages are cut to this: a message is one line, whatever the file holds.
@@ -58,3 +60,11 @@ class ConfigError(ValueError):
         error.problems = tuple(problems)
         error.args = ("\n".join(str(p) for p in problems),)
         return error
+
+
+def display_path(path: str | os.PathLike[str]) -> str:
+    """A path as a user would type it: relative to the working directory when it lies below it."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
