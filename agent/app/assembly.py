@@ -80,7 +80,8 @@ def make_depth_estimator(cfg: RobotConfig, *, simulated: bool, seed: int = 0):
 
         return SimMonocularDepth.from_config(cfg.depth.sim_error, mono.scale_m, seed)
     raise ConfigError(cfg.source, "depth.monocular.model", None,
-                      "depth.source is 'monocular' but no model is configured: give an ONNX depth model path")
+                      "depth.source is 'monocular' but no model is configured: give your own ONNX depth model (none "
+                      "is fetchable) or set depth.source: geometric")
 
 
 def make_normal_estimator(cfg: RobotConfig, *, simulated: bool, seed: int = 0):

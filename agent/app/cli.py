@@ -91,9 +91,9 @@ def _print_json(obj: object) -> None:
 # --- gope config check -------------------------------------------------------------------------------------------
 
 def cmd_config_check(args: argparse.Namespace) -> int:
-    from agent.app.robot_config import load_robot_config
+    from agent.app.robot_config import check_robot_config
 
-    cfg = load_robot_config(args.file)
+    cfg = check_robot_config(args.file)
     if args.json:
         _print_json({"file": str(args.file), "ok": True, "name": cfg.name, "camera": cfg.camera.driver,
                      "base": cfg.base.driver, "depth": cfg.depth.source, "method": cfg.planner.method})
@@ -335,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("config", help="validate robot configs")
     csub = c.add_subparsers(dest="action", metavar="ACTION", required=True)
-    cc = csub.add_parser("check", help="validate one robot config file")
+    cc = csub.add_parser("check", help="validate one robot config file and the model files it uses")
     cc.add_argument("file", type=Path, help="robot config YAML to check")
     _json_option(cc)
     cc.set_defaults(func=cmd_config_check)

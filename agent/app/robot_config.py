@@ -3,6 +3,7 @@
 The `camera:` and `base:` sections are the driver's own (`driver` picks which keys they have, from the registries in
 `agent.app.devices`), so a key of another device is an unknown key; `depth.sim_error` is the simulator's error model.
 Every mistake in a file is reported at once, a line each. `robot_config_schema()` is the JSON Schema for editors.
+`check_robot_config` is `gope config check`: the file, and the model files its sources would load.
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, ROBOT_CONFIG_DIR, WORLD
 from agent.app.devices import BASE_DRIVERS, CAMERA_DRIVERS
 from agent.config import DepthConfig, RobotConfig
 from agent.kernel.camera_config import PinholeCameraConfig
-from agent.kernel.config_error import ConfigError, display_path  # noqa: F401  (for its callers)
+from agent.kernel.config_error import MISSING, ConfigError, display_path
 from agent.kernel.validation import build, check_kind, choice_of, read_yaml, required_keys, schema_of, section
+from agent.perception.models import DEPTH_MODEL_HINT, EMBEDDING_MODEL_HINT, NORMAL_MODEL_HINT, OCR_MODEL_HINT
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
 from mocks.sim_perception import SimDepthErrorConfig
 from mocks.world import World
@@ -71,6 +73,35 @@ def load_robot_config(path: str | Path) -> RobotConfigFile:
             if not cfg.resolve(t).is_file():
                 problems.append(ConfigError(str(path), f"pois[{i}].templates[{j}]", t,
                                             f"template image not found (looked at {cfg.resolve(t)})"))
+    if problems:
+        raise ConfigError.of(problems)
+    return cfg
+
+
+def check_robot_config(path: str | Path) -> RobotConfigFile:
+    """`load_robot_config`, and every model file the config's depth source, normal source and perception would
+    load must be a file. Existence only, nothing is loaded (a check stays fast); a file that is no usable model is
+    found when the run loads it. The OCR models' cache is not looked at: a run fetches it on first use."""
+    cfg = load_robot_config(path)
+    p = cfg.perception
+    # (key, path, hint, the setting that needs it or None): only the models the configured sources load
+    models = []
+    if cfg.depth.source == "monocular":  # on the sim camera a dry-run simulates the network when none is given
+        models.append(("depth.monocular.model", cfg.depth.monocular.model, DEPTH_MODEL_HINT,
+                       None if cfg.camera.driver == "sim" else "depth.source 'monocular'"))
+    if p.normal_source == "model":
+        models.append(("perception.normal_model", p.normal_model, NORMAL_MODEL_HINT, "perception.normal_source "
+                                                                                     "'model'"))
+    models += [("perception.det_model", p.det_model, OCR_MODEL_HINT, None),
+               ("perception.rec_model", p.rec_model, OCR_MODEL_HINT, None),
+               ("perception.embedding_model", p.embedding_model, EMBEDDING_MODEL_HINT, None)]
+    problems = []
+    for key, model, hint, needed_by in models:
+        if not model and needed_by:
+            problems.append(ConfigError(str(path), key, MISSING, f"missing key: {needed_by} needs it; {hint}"))
+        elif model and not cfg.resolve(model).is_file():
+            problems.append(ConfigError(str(path), key, model,
+                                        f"no file at {display_path(cfg.resolve(model))}; {hint}"))
     if problems:
         raise ConfigError.of(problems)
     return cfg

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 
 from agent.config import MonocularDepthConfig
-from agent.perception.models import ModelError, onnx_session
+from agent.perception.models import DEPTH_MODEL_HINT, NORMAL_MODEL_HINT, ModelError, onnx_session
 from agent.kernel.interfaces import Frame
 
 UNIT_INPUT = ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5))  # mean, std: [0, 1] -> [-1, 1]
@@ -34,8 +34,9 @@ class FrameDepth:
 
     def depth(self, frame: Frame) -> np.ndarray:
         if frame.depth_m is None:
-            raise ValueError(f"depth source {self.name!r}: the frame carries no depth (a colour-only camera); "
-                             f"use depth.source 'monocular' with a model, or a stereo camera")
+            raise ValueError(f"depth source {self.name!r}: the frame carries no depth (a colour-only camera); use "
+                             f"depth.source 'geometric' (no model), 'monocular' with your own model, or a stereo "
+                             f"camera")
         d = np.asarray(frame.depth_m, dtype=np.float32)
         if d.shape != frame.color.shape[:2]:
             raise ValueError(f"depth source {self.name!r}: depth is {d.shape[1]}x{d.shape[0]} but the colour image "
@@ -46,10 +47,10 @@ class FrameDepth:
 class _OnnxImageNet:
     """An ONNX network on the colour image: input preparation and raw output at the frame's size."""
 
-    def __init__(self, model_path: str | Path, role: str, input_width: int, input_height: int,
+    def __init__(self, model_path: str | Path, role: str, hint: str, input_width: int, input_height: int,
                  input_mean: tuple[float, float, float], input_std: tuple[float, float, float]) -> None:
         self.role = role
-        self.session = onnx_session(model_path, role)
+        self.session = onnx_session(model_path, role, hint)
         self.path = Path(model_path)
         inp = self.session.get_inputs()[0]
         if len(inp.shape) != 4:
@@ -102,8 +103,8 @@ class OnnxMonocularDepth:
                  input_std: tuple[float, float, float] = UNIT_INPUT[1]) -> None:
         if output not in ("metric", "normalized", "inverse_relative"):
             raise ValueError(f"monocular depth output {output!r}: expected metric, normalized or inverse_relative")
-        self.net = _OnnxImageNet(model_path, "monocular depth model", input_width, input_height, input_mean,
-                                 input_std)
+        self.net = _OnnxImageNet(model_path, "monocular depth model", DEPTH_MODEL_HINT, input_width, input_height,
+                                 input_mean, input_std)
         self.output, self.scale_m = output, scale_m
         self.inverse_scale, self.inverse_shift = inverse_scale, inverse_shift
 
@@ -133,7 +134,8 @@ class OnnxNormals:
     def __init__(self, model_path: str | Path, input_width: int = 256, input_height: int = 256,
                  input_mean: tuple[float, float, float] = UNIT_INPUT[0],
                  input_std: tuple[float, float, float] = UNIT_INPUT[1]) -> None:
-        self.net = _OnnxImageNet(model_path, "normal model", input_width, input_height, input_mean, input_std)
+        self.net = _OnnxImageNet(model_path, "normal model", NORMAL_MODEL_HINT, input_width, input_height,
+                                 input_mean, input_std)
 
     def normals(self, frame: Frame) -> np.ndarray | None:
         out = self.net.raw_output(frame, 3)

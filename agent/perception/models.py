@@ -43,6 +43,13 @@ MODEL_FILES: dict[str, ModelFile] = {
 }
 
 FETCH_HINT = "run `gope models fetch`"
+# What to do about a model file that is missing or unusable, by model: only the OCR models are fetchable, and
+# their cache is verified before use, so an OCR model that is missing is one a config key points at.
+OCR_MODEL_HINT = "fix the path, or remove the key to use the OCR models `gope models fetch` caches"
+NOT_FETCHABLE = "not fetchable — supply your own ONNX model"
+DEPTH_MODEL_HINT = f"{NOT_FETCHABLE} or set depth.source: geometric"
+NORMAL_MODEL_HINT = f"{NOT_FETCHABLE} or set perception.normal_source: fit"
+EMBEDDING_MODEL_HINT = f"{NOT_FETCHABLE} or remove perception.embedding_model"
 # Two cores: one session per model, two threads each, run one after another. $GOPE_THREADS lowers it where
 # several processes share the cores (parallel test workers, the benchmark's).
 SESSION_THREADS = int(os.environ.get("GOPE_THREADS") or 2)
@@ -148,11 +155,12 @@ def ensure_models(model_dir: str | Path | None = None, fetch: bool = True,
     return fetch_models(model_dir, progress)
 
 
-def onnx_session(path: str | Path, role: str) -> ort.InferenceSession:
-    """An onnxruntime CPU session for one model file; `role` names it in errors ("text detection model")."""
+def onnx_session(path: str | Path, role: str, hint: str = OCR_MODEL_HINT) -> ort.InferenceSession:
+    """An onnxruntime CPU session for one model file; `role` names it in errors ("text detection model"), `hint`
+    says how to get a usable file."""
     path = Path(path).expanduser()
     if not path.is_file():
-        raise ModelError(f"{role} {path}: file not found; {FETCH_HINT} or fix the path in the config")
+        raise ModelError(f"{role} {path}: file not found; {hint}")
     options = ort.SessionOptions()
     options.intra_op_num_threads = SESSION_THREADS
     options.inter_op_num_threads = 1
@@ -164,5 +172,4 @@ def onnx_session(path: str | Path, role: str) -> ort.InferenceSession:
         return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own exception types for unreadable models
         first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ModelError(f"{role} {path}: not a usable ONNX model ({first_line}); {FETCH_HINT} "
-                         f"or point the config at a valid model") from None
+        raise ModelError(f"{role} {path}: not a usable ONNX model ({first_line}); {hint}") from None

@@ -20,7 +20,7 @@ from agent.config import PerceptionConfig
 from agent.geometry import PoiObservation
 from agent.perception.matching import EmbeddingModel, PoiMatch, PoiMatcher, PoiSpec
 from agent.perception.measure import MeasureError, Measurement, measure_poi, poi_depth, sign_image
-from agent.perception.models import ensure_models, onnx_session
+from agent.perception.models import EMBEDDING_MODEL_HINT, ensure_models, onnx_session
 from agent.perception.sources import DepthEstimator, NormalEstimator, SignGeometrySource
 from agent.perception.text_detection import TextBox, TextDetector
 from agent.perception.text_recognition import TextRecognizer
@@ -79,7 +79,7 @@ class Perception:
         self.detector = TextDetector(onnx_session(paths["det"], "text detection model"), cfg.detection_threshold,
                                      cfg.box_threshold, cfg.min_text_height_px, cfg.multiscale)
         self.recognizer = TextRecognizer(onnx_session(paths["rec"], "text recognition model"))
-        embedding = (EmbeddingModel(onnx_session(paths["embedding"], "embedding model"))
+        embedding = (EmbeddingModel(onnx_session(paths["embedding"], "embedding model", EMBEDDING_MODEL_HINT))
                      if "embedding" in paths else None)
         self.matcher = PoiMatcher(accept_score, embedding, find_text=self._template_text)
 

@@ -7,7 +7,9 @@ camera:
   height: 480
   fps: 30
   stereo_baseline_m: 0.075
-  mount: {x_m: 0.10, y_m: 0.0, yaw_deg: 0.0}
+  # z_m: the OAK-D's lens above the floor. 0.30 m is a placeholder for a short mast on the Create 2's 92 mm
+  # deck: measure yours (depth.source geometric scales by it; stereo does not use it).
+  mount: {x_m: 0.10, y_m: 0.0, yaw_deg: 0.0, z_m: 0.30}
 depth:
   source: stereo
 base:

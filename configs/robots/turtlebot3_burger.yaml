@@ -9,13 +9,17 @@ camera:
   fy: 525.0
   cx: 319.5
   cy: 239.5
-  mount: {x_m: 0.05, y_m: 0.0, yaw_deg: 0.0}
+  # z_m: the lens above the floor, which the geometric depth source's ground line scales by. The Burger is 192 mm
+  # tall: a USB camera on its top plate sits about there; measure yours.
+  mount: {x_m: 0.05, y_m: 0.0, yaw_deg: 0.0, z_m: 0.19}
 depth:
-  source: monocular
-  monocular:
-    model: models/depth.onnx    # your monocular depth network (relative to this file)
-    output: normalized
-    scale_m: 19.2
+  source: geometric             # no model file: vanishing lines, the POIs' sign_height_m and the ground under z_m
+  # A monocular depth network instead: `source: monocular` and uncomment below. The model is your own ONNX file
+  # (none is shipped or fetchable); `gope config check` refuses the config while the file is missing.
+  # monocular:
+  #   model: models/depth.onnx  # relative to this file
+  #   output: normalized
+  #   scale_m: 19.2
 base:
   driver: dynamixel
   port: /dev/ttyACM0
