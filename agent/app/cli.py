@@ -8,6 +8,7 @@ an unusable device/model (one clear message, no traceback), 128 + the signal's n
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -36,7 +37,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 # Options whose value may start with '-' (a negative coordinate): argparse would read it as an option.
-_SIGNED_VALUE_OPTIONS = ("--start", "--pose", "--mount", "--normal")
+_SIGNED_VALUE_OPTIONS = ("--start", "--pose", "--mount", "--normal", "--map-pose")
 _SIGNED_VALUE = re.compile(r"^-[\d.]")
 
 
@@ -273,6 +274,60 @@ def cmd_hw(args: argparse.Namespace) -> int:
     return 0 if report.get("ok") else EXIT_FAILED
 
 
+# --- gope poi ----------------------------------------------------------------------------------------------------
+
+def cmd_poi(args: argparse.Namespace) -> int:
+    if args.action == "add":
+        from agent.app.poi_edit import add_poi
+
+        poi = _poi_from_args(args)
+        index = add_poi(args.config, poi)
+        if args.json:
+            _print_json({"config": str(args.config), "index": index, "poi": dataclasses.asdict(poi)})
+        else:
+            print(f"{args.config}: added POI {poi.name!r} as pois[{index}] (text {poi.text!r}, "
+                  f"{len(poi.templates)} template(s))")
+        return 0
+    from agent.app.poi_capture import capture
+
+    if args.frames < 1:
+        raise UsageError(f"--frames {args.frames}: expected at least 1")
+    report = capture(args.config, args.name, frames=args.frames, out_dir=args.out,
+                     ask=None if args.yes or not sys.stdin.isatty() else _ask, echo=None if args.json else print)
+    if args.json:
+        _print_json(report)
+    return _outcome_status("poi capture", report, ("captured",))
+
+
+# The command-line option of each key of a POI, to name in a message.
+_POI_OPTIONS = {"name": "--name", "text": "--text", "templates": "--template", "sign_height_m": "--sign-height-m",
+                "map_pose": "--map-pose"}
+
+
+def _poi_from_args(args: argparse.Namespace):
+    """The POI the options describe, validated as the config's loader would; a mistake names its option."""
+    from agent.app.poi_edit import template_reference
+    from agent.config import PoiConfig
+    from agent.kernel.config_error import ConfigError
+    from agent.kernel.validation import build
+
+    if not args.text.strip():
+        raise UsageError(f"--text {args.text!r}: the sign's text is blank")
+    data: dict = {"name": args.name, "text": args.text,
+                  "templates": [template_reference(args.config, Path(t)) for t in args.template]}
+    if args.sign_height_m is not None:
+        data["sign_height_m"] = args.sign_height_m
+    if args.map_pose:
+        x, y, yaw_deg = _floats(args.map_pose, 3, "--map-pose")
+        data["map_pose"] = {"x_m": x, "y_m": y, "yaw_deg": yaw_deg}
+    try:
+        return build(PoiConfig, data, "")
+    except ConfigError as exc:
+        raise ConfigError.of([ConfigError(_POI_OPTIONS.get(re.split(r"[.\[]", p.key)[0], "gope poi add"),
+                                          p.key if "." in p.key else "", p.value, p.expected)
+                              for p in exc.problems]) from None
+
+
 # --- gope bench --------------------------------------------------------------------------------------------------
 
 def cmd_bench_viewpoint(args: argparse.Namespace) -> int:
@@ -451,6 +506,38 @@ def build_parser() -> argparse.ArgumentParser:
     hj.add_argument("--yes", action="store_true", help="do not ask before moving")
     _json_option(hj)
     hj.set_defaults(func=cmd_hw)
+
+    po = sub.add_parser("poi", help="add a POI (a sign) to a robot config, or capture its templates with the camera")
+    posub = po.add_subparsers(dest="action", metavar="ACTION", required=True)
+    pa = posub.add_parser("add", help="add one POI to a robot config's `pois:`",
+                          description="Adds one POI to the config's `pois:`, keeping the file's comments and layout. "
+                                      "The file is replaced (atomically) only when the result loads.")
+    _robot_config_option(pa)
+    pa.add_argument("--name", required=True, help="the POI's name, as `gope run --poi` takes it")
+    pa.add_argument("--text", required=True, help="the text on its sign, as perception should read it")
+    pa.add_argument("--sign-height-m", type=float, default=None, metavar="H",
+                    help="the sign board's height, metres (gives the geometric depth source a scale)")
+    pa.add_argument("--map-pose", default=None, metavar="X,Y,YAW_DEG",
+                    help="the sign on the map: position (m) and the direction it faces (deg); a run that reaches it "
+                         "reports where the robot is")
+    pa.add_argument("--template", action="extend", nargs="+", default=[], metavar="IMG",
+                    help="image(s) of the sign, cropped to its board (see `gope poi capture`)")
+    _json_option(pa, "one JSON object on stdout")
+    pa.set_defaults(func=cmd_poi)
+    pc = posub.add_parser("capture", help="template images of a POI's sign from the robot's camera (never moves)",
+                          description="Takes frames with the camera the config names, finds the POI's sign in each "
+                                      "as a run would, saves it cropped to its board (and a preview of the frame) and "
+                                      "adds the images to the POI's `templates:`. Between frames it waits for you to "
+                                      "move the robot or the camera to another angle; it never drives the base.")
+    _robot_config_option(pc)
+    pc.add_argument("--name", required=True, help="the POI, by name (add it first with `gope poi add`)")
+    pc.add_argument("--frames", type=int, default=3, metavar="N", help="frames to take (default 3)")
+    pc.add_argument("--yes", action="store_true",
+                    help="do not wait for Enter between frames: take them half a second apart")
+    pc.add_argument("--out", type=Path, default=None, metavar="DIR",
+                    help="folder for the images (default: templates/NAME beside the config)")
+    _json_option(pc, "one JSON object on stdout")
+    pc.set_defaults(func=cmd_poi)
 
     b = sub.add_parser("bench", help="benchmarks")
     bsub = b.add_subparsers(dest="action", metavar="ACTION", required=True)

@@ -28,4 +28,14 @@ executor:
 planner:
   method: exact
   optimal_ratio: 0.10
+# The signs this robot can find (`gope run --poi NAME`). `gope poi add --config THIS_FILE --name NAME --text TEXT
+# [--sign-height-m H] [--map-pose=X,Y,YAW_DEG]` adds one here, keeping this file's comments, and
+# `gope poi capture --config THIS_FILE --name NAME` its templates, taken with this robot's camera. An entry:
+#   - name: "Lotte Tour"
+#     text: "LOTTE TOUR"                  # what the sign reads
+#     templates:                          # images of the sign cropped to its board, relative to this file
+#       - "templates/lotte-tour/1.png"
+#     sign_height_m: 0.6                  # the board's height: the geometric depth source's scale
+#     map_pose: {x_m: 12.5, y_m: -3.0, yaw_deg: 90.0}   # the sign on the map, facing yaw_deg: a run that
+#                                                       # reaches it then reports the robot's map pose
 pois: []
