@@ -103,6 +103,9 @@ class AgentConfig:
     # (the perception evaluation reads no sign seen more than 75° off its normal)
     doubtful_normal_view_angle_deg: float = spec(75.0, gt=0, le=90,
                                                  doc="... and a normal saying the sign was read more obliquely")
+    # A geometric depth source without the board's height scales the sign by the ground line under it, which may be
+    # a kerb or a joint: drive this far toward the sign first and take the scale from how much it grew.
+    parallax_leg_m: float = spec(1.5, gt=0, le=20, doc="longest measuring leg toward a sign scaled by the ground only")
 
 
 @section

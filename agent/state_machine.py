@@ -21,6 +21,7 @@ from agent.executor import ExecutionFault, ExecutionReport, Executor
 from agent.geometry import CameraMount, PathCommand, PoiObservation, bearing_from_column, facing_normal, plan_path
 from agent.kernel.poses import compose, wrap_angle
 from agent.perception.matching import PoiMatch
+from agent.perception.geometric import two_view_depth
 from agent.perception.pipeline import Perception, PoiSpec, Sighting
 from agent.perception.text_normalize import text_similarity
 from agent.kernel.run_log import RunLog
@@ -42,6 +43,10 @@ TERMINAL = (State.DONE, State.FAILED)
 MAX_PEEKS = 2                             # straight looks at off-centre candidates per search turn
 PEEK_MIN_BEARING_RAD = math.radians(12)   # nearer the centre a straight look shows nothing new
 MIN_LINE_OF_SIGHT_LEG_M = 1.0             # a shorter drive along the line of sight measures no better
+MIN_MEASURING_LEG_M = 0.3                 # a sign nearer its viewpoint than this: the height ratio closes the rest
+MAX_MEASURED_SIGMA_REL = 0.15             # a leg that measured the depth worse than this leaves the ground's scale
+GROUND_ONLY = "ground"                    # the scale cue a measuring leg replaces (perception.geometric)
+MEASURED_CUE = "measuring leg"
 
 
 @dataclass(frozen=True)
@@ -90,6 +95,8 @@ class AgentContext:
     approaches: int = 0
     thorough: bool = False  # every observation detects at every scale over the whole frame
     line_of_sight_driven: bool = False  # once per run, for a doubtful normal
+    measuring_legs: int = 0  # once per run, for a scale from the ground line only
+    sign_size: float | None = None  # z-depth x height ratio of the target, from the measuring leg (scale-free)
     normal_change_rad: float | None = None  # how far the facade normal moved over the last centring turn
     lost_after_centring: int = 0
     last_frame: Frame | None = None
@@ -192,14 +199,17 @@ class Agent:
         frame = ctx.last_frame = ctx.camera.read()
         sighting = ctx.perception.observe(frame, ctx.poi, thorough=ctx.thorough)
         ctx.sighting = sighting
+        self._apply_measured_scale()
+        measured = ctx.sighting.observation if ctx.sighting.scale_cue == MEASURED_CUE else None
         ctx.log.event("observation", poi=ctx.target, thorough=ctx.thorough, found=sighting.found,
                       reason=sighting.reason, score=sighting.match.score if sighting.match else None,
                       text=sighting.match.text if sighting.match else None,
                       observation=observation_dict(sighting.observation), confidence=sighting.confidence,
-                      normal_confidence=sighting.normal_confidence, timings_ms=sighting.timings_ms)
+                      normal_confidence=sighting.normal_confidence, scale_cue=sighting.scale_cue,
+                      measured_z_depth_m=measured.z_depth if measured else None, timings_ms=sighting.timings_ms)
         if label and ctx.on_snapshot is not None:
-            ctx.on_snapshot(Snapshot(label, frame, sighting))
-        return sighting
+            ctx.on_snapshot(Snapshot(label, frame, ctx.sighting))
+        return ctx.sighting
 
     def _rotate(self, angle_rad: float, why: str) -> None:
         ctx = self.ctx
@@ -373,6 +383,10 @@ class Agent:
         obs = ctx.sighting.observation
         if obs is None:
             return self._failed(f"{ctx.target} could not be measured: {ctx.sighting.reason}")
+        if ctx.sighting.scale_cue == GROUND_ONLY and ctx.measuring_legs == 0:
+            leg = self._measuring_leg_m(obs)
+            if leg is not None:
+                return self._measuring_leg(obs, leg)
         doubt = self._doubtful_normal()
         try:
             cmd = self._plan(obs, center=False)
@@ -391,6 +405,62 @@ class Agent:
         ctx.commands.append(entry)
         ctx.log.event("plan", "  " + entry["text"], command=entry, method=ctx.cfg.planner.method)
         return State.EXECUTE
+
+    def _measuring_leg_m(self, obs: PoiObservation) -> float | None:
+        """How far to drive toward the sign to measure its scale (None: no leg). Never nearer than the optimal
+        viewpoint as the height ratio predicts it (Z_opt = Z λ / λ_opt, with the ground line's Z, which errs near
+        rather than far), nor longer than `agent.parallax_leg_m` or `executor.max_drive_m`."""
+        ctx = self.ctx
+        room = obs.z_depth * (1.0 - obs.height_ratio / ctx.cfg.planner.optimal_ratio)
+        leg = min(ctx.cfg.agent.parallax_leg_m, room, ctx.cfg.executor.max_drive_m or math.inf)
+        if leg < MIN_MEASURING_LEG_M:
+            ctx.measuring_legs += 1
+            ctx.log.event("measuring_leg_skipped", "  scale from the ground line only, but the sign is about at "
+                          "its viewpoint's distance: no measuring leg", room_m=room)
+            return None
+        return leg
+
+    def _measuring_leg(self, obs: PoiObservation, leg_m: float) -> State:
+        """PLAN's measuring step: drive `leg_m` straight at the (centred) sign, look again, and take its depth from
+        how much it grew (Z = d h2 / (h2 - h1)); the scale then holds for the rest of the run."""
+        ctx = self.ctx
+        ctx.measuring_legs += 1
+        ctx.log.event("measuring_leg", f"  scale from the ground line only ({obs.z_depth:.1f} m): measuring it over "
+                      f"a {leg_m:.2f} m drive toward {ctx.target}", distance_m=leg_m, z_ground_m=obs.z_depth)
+        report = ctx.executor.drive(leg_m)
+        ctx.log.event("motion", f"  drive {report.achieved:.2f} m (measuring leg)", primitive=report.as_dict())
+        sighting = self._observe("measured")
+        if not sighting.found or sighting.observation is None:
+            ctx.log.event("lost_after_measuring", f"  lost {ctx.target} after the measuring leg: {sighting.reason}")
+            return State.SEARCH
+        rows = ctx.last_frame.intrinsics.height
+        # the camera moves along its optical axis by the drive times the cosine of its yaw on the base
+        along_axis = report.achieved * math.cos(ctx.mount.yaw)
+        try:
+            depth = two_view_depth(along_axis, obs.height_ratio * rows, sighting.observation.height_ratio * rows)
+        except ValueError as exc:  # the sign did not grow: a misread scale, or not the sign we drove at
+            return self._failed(f"{ctx.target}: {exc}")
+        if depth.sigma_after_m > MAX_MEASURED_SIGMA_REL * depth.z_after_m:  # a far sign grows too little to tell
+            ctx.log.event("scale_unmeasured", f"  measuring leg inconclusive: {depth.z_after_m:.1f} ± "
+                          f"{depth.sigma_after_m:.1f} m; planning from the ground line's scale",
+                          z_m=depth.z_after_m, sigma_m=depth.sigma_after_m)
+            return State.CENTRALIZE
+        ctx.sign_size = depth.z_after_m * sighting.observation.height_ratio
+        ctx.log.event("scale_measured", f"  measured: {ctx.target} is {depth.z_after_m:.2f} m away "
+                      f"(± {depth.sigma_after_m:.2f}; the ground line said {sighting.observation.z_depth:.2f} m)",
+                      z_m=depth.z_after_m, sigma_m=depth.sigma_after_m, sign_size=ctx.sign_size)
+        self._apply_measured_scale()
+        return State.CENTRALIZE
+
+    def _apply_measured_scale(self) -> None:
+        """Once a measuring leg has scaled the sign, every later ground-only look takes its depth from its height
+        ratio instead (Z = sign size / λ): the final approach closes on the height ratio."""
+        ctx = self.ctx
+        sighting = ctx.sighting
+        if ctx.sign_size is None or sighting is None or sighting.scale_cue != GROUND_ONLY:
+            return
+        ctx.sighting = replace(sighting, observation=with_measured_scale(sighting.observation, ctx.sign_size),
+                               scale_cue=MEASURED_CUE)
 
     def _doubtful_normal(self) -> str | None:
         """Why the facade normal of the current sighting is too doubtful to plan a far viewpoint from (None when
@@ -490,6 +560,14 @@ class _Candidate:
     score: float
     heading_rad: float
     range_m: float | None
+
+
+def with_measured_scale(obs: PoiObservation, sign_size: float) -> PoiObservation:
+    """`obs` with its depths scaled to the measured sign size (z-depth x height ratio): a geometric source's depths
+    are all in one unknown scale, so the centre's depth scales with the sign's."""
+    z = sign_size / obs.height_ratio
+    center = obs.center_z_depth * z / obs.z_depth if obs.center_z_depth is not None else None
+    return replace(obs, z_depth=z, center_z_depth=center)
 
 
 def plan_command(obs: PoiObservation, planner: PlannerConfig, mount: CameraMount, *, center: bool = False,

@@ -1,4 +1,4 @@
-"""Camera faults for tests: wraps any camera and, after a number of reads, blacks out or raises.
+"""Camera faults for tests: wraps any camera and, after a number of reads, blacks out, freezes or raises.
 
 Stands in for hardware misbehaving (a covered lens, a cable pulled, the user pressing Ctrl-C mid-read); the camera
 behind it and everything downstream run unchanged.
@@ -19,11 +19,18 @@ class FaultyCamera(DeviceContext):
         self._blackout_until: int | None = None
         self._raise_after: int | None = None
         self._exception: BaseException | None = None
+        self._freeze_after: int | None = None
+        self._frozen: Frame | None = None
 
     def blackout_after(self, reads: int, until: int | None = None) -> None:
         """Frames from read number `reads` (0-based) on, up to `until` (exclusive, None: for ever), are black, with
         no depth: nothing can be seen."""
         self._blackout_after, self._blackout_until = reads, until
+
+    def freeze_after(self, reads: int) -> None:
+        """From read number `reads` on, every read returns the frame of the read before (new stamp): a stalled
+        stream, as a USB camera whose driver keeps handing out its last buffer."""
+        self._freeze_after = reads
 
     def raise_after(self, reads: int, exception: BaseException) -> None:
         """Read number `reads` (0-based) raises `exception`."""
@@ -44,6 +51,10 @@ class FaultyCamera(DeviceContext):
         if self._raise_after is not None and index >= self._raise_after:
             raise self._exception
         frame = self._camera.read()
+        if self._freeze_after is not None and index >= self._freeze_after and self._frozen is not None:
+            return Frame(self._frozen.color, self._frozen.intrinsics, frame.stamp_s, self._frozen.depth_m,
+                         self._frozen.normals)
+        self._frozen = frame
         if self._blackout_after is not None and index >= self._blackout_after and (
                 self._blackout_until is None or index < self._blackout_until):
             depth = None if frame.depth_m is None else np.full_like(frame.depth_m, np.inf)

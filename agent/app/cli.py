@@ -232,7 +232,7 @@ def cmd_dry_run(args: argparse.Namespace) -> int:
     result = dry_run(config_path=args.config, world_path=args.world, poi=args.poi, start=start,
                      depth=args.depth, method=args.method, seed=args.seed, out_dir=args.out,
                      echo=None if args.json else print, base=args.base, fault=args.fault,
-                     record=not args.no_record)
+                     record=not args.no_record, board_heights=not args.no_board_heights)
     if args.json:
         _print_json(result.as_dict())
     return _outcome_status("dry-run", result.as_dict(), ("done",))
@@ -457,6 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--no-record", action="store_true",
                    help="do not write run.mcap (every frame, odometry, command and event of the run, for Foxglove, "
                         "ros2 bag play and `gope replay`)")
+    d.add_argument("--no-board-heights", action="store_true",
+                   help="do not tell the robot the sign boards' heights (a camera-only robot whose signs were never "
+                        "measured): `--depth geometric` then scales by the ground line and a measuring leg")
     d.add_argument("--fault", default=None, metavar="KIND",
                    help="with --base dynamixel|create2: inject a fault once the robot drives forward and report "
                         "how fast the wheels stood still. Device: drop-replies, bad-crc, vanish, stall, "

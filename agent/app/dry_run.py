@@ -66,19 +66,24 @@ class SimSetup:
     pois: dict[str, PoiSpec]
     map_poses: dict[str, tuple[float, float, float]]
     perception: Perception
+    board_heights: bool = True  # the robot is told each sign board's height (a POI's `sign_height_m`)
 
     @staticmethod
-    def build(cfg: RobotConfig, world: World) -> "SimSetup":
-        """Any robot config: a real camera's model is rendered by the simulator with that camera's intrinsics."""
+    def build(cfg: RobotConfig, world: World, *, board_heights: bool = True) -> "SimSetup":
+        """Any robot config: a real camera's model is rendered by the simulator with that camera's intrinsics.
+        Without `board_heights` the POIs carry no board height, as a robot whose signs were never measured: a
+        geometric depth source then has the ground line and the measuring leg for its scale."""
         if cfg.camera.driver == "oak":
             intrinsics = Intrinsics.from_fov(cfg.camera.width, cfg.camera.height, math.radians(OAK_COLOUR_HFOV_DEG))
         else:
             intrinsics = camera_intrinsics(cfg)
         renderer = Renderer(world, intrinsics, seed=0)
-        pois = {s.name: PoiSpec(s.name, s.text, cached_sign_templates(world, renderer, s.name), s.height_m)
+        pois = {s.name: PoiSpec(s.name, s.text, cached_sign_templates(world, renderer, s.name),
+                                s.height_m if board_heights else None)
                 for s in world.pois()}
         map_poses = {s.name: s.map_pose() for s in world.pois()}
-        return SimSetup(cfg, world, intrinsics, renderer, pois, map_poses, make_perception(cfg, simulated=True))
+        return SimSetup(cfg, world, intrinsics, renderer, pois, map_poses, make_perception(cfg, simulated=True),
+                        board_heights)
 
     def optimal_camera_pose(self, poi: str) -> tuple[float, float, float]:
         return optimal_viewpoint(self.world.sign(poi), self.intrinsics.fy, self.intrinsics.height,
@@ -157,9 +162,11 @@ def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_di
              rng.standard_normal(), start[2])
     snapshots: list[Snapshot] = []
     plans: list[tuple[tuple[float, float, float], Any]] = []  # true pose at planning time, command
+    legs: list[tuple[float, float, float]] = []  # true pose where each measuring leg began
     wall0 = time.perf_counter()
     with RunLog(run_dir / "events.jsonl" if run_dir else None, clock.now, echo) as log, base, camera:
         log.event("start", true_pose=start, poi=poi, seed=seed, depth=cfg.depth.source, method=cfg.planner.method,
+                  board_heights=sim.board_heights,
                   base=cfg.base.driver, config=cfg.source, world=sim.world.name)
         executor = Executor.from_config(base, clock, cfg)
         ctx = AgentContext(cfg=cfg, camera=camera, base=base, executor=executor, perception=sim.perception,
@@ -167,6 +174,7 @@ def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_di
                            options=options, on_snapshot=snapshots.append)
         log.listeners.append(lambda e: plans.append((hw.truth.true_pose(), ctx.plan)) if e["event"] == "plan"
                              else None)
+        log.listeners.append(lambda e: legs.append(hw.truth.true_pose()) if e["event"] == "measuring_leg" else None)
         if recorder is not None:
             record_events(log, recorder, ctx, base)
         if hw.fault is not None:
@@ -186,7 +194,7 @@ def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_di
         result.recording = recording_report(recorder)
     if run_dir is not None:
         result.run_dir = str(run_dir)
-        _write_artifacts(sim, run_dir, result, snapshots, plans, hw.truth, executor)
+        _write_artifacts(sim, run_dir, result, snapshots, plans, legs, hw.truth, executor)
     if interrupted is not None:
         raise interrupted
     return result
@@ -234,7 +242,7 @@ def _collision(sim: SimSetup, base) -> dict[str, Any] | None:
 
 
 def _write_artifacts(sim: SimSetup, run_dir: Path, result: EpisodeResult, snapshots: list[Snapshot],
-                     plans, base, executor: Executor) -> None:
+                     plans, legs, base, executor: Executor) -> None:
     from mocks.map_view import MapView
 
     for snap in snapshots:
@@ -250,6 +258,8 @@ def _write_artifacts(sim: SimSetup, run_dir: Path, result: EpisodeResult, snapsh
         view.draw_path(img, points, (255, 120, 0))
     view.draw_path(img, [camera_world_pose(x, y, yaw, cfg.camera.mount)[:2] for _, x, y, yaw in base.trajectory],
                    (0, 0, 230))
+    for x, y, yaw in legs:
+        view.draw_pose(img, x, y, yaw, (0, 140, 255), "measuring leg")
     if result.collision:
         hit = result.collision
         view.draw_cross(img, hit["x"], hit["y"], (0, 0, 255), f"drove into {hit['obstacle']}")
@@ -295,7 +305,7 @@ def on_base(cfg: RobotConfig, kind: str | None) -> RobotConfig:
 def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tuple[float, float, float] | None,
             depth: str | None, method: str | None, seed: int, out_dir: Path,
             echo: Callable[[str], None] | None, base: str | None = None, fault: str | None = None,
-            record: bool = True) -> EpisodeResult:
+            record: bool = True, board_heights: bool = True) -> EpisodeResult:
     cfg = on_base(load_robot_config(config_path), base).with_overrides(depth_source=depth, method=method)
     world = load_world(world_path)
     if poi is not None and poi not in {s.name for s in world.pois()}:
@@ -304,7 +314,7 @@ def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tupl
     start_pose = (start[0], start[1], math.radians(start[2])) if start else None
     if start_pose is not None and not world.walkable(start_pose[0], start_pose[1]):  # a typo answers at once
         raise ConfigError("--start", "", [round(v, 3) for v in start_pose], "outside the world's walkable area")
-    sim = SimSetup.build(cfg, world)
+    sim = SimSetup.build(cfg, world, board_heights=board_heights)
     if start_pose is None:
         start_pose = default_start(world, seed) if poi is None else start_in_view(sim, poi, seed)
     run_dir = out_dir / f"dry-run-{time.strftime('%Y%m%d-%H%M%S')}-seed{seed}"

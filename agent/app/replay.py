@@ -22,7 +22,7 @@ from agent.app.recording import read_recording
 from agent.kernel.config_error import MISSING, ConfigError
 from agent.geometry import CameraMount, PoiObservation
 from agent.kernel.interfaces import Frame, Intrinsics
-from agent.state_machine import observation_dict, plan_command
+from agent.state_machine import GROUND_ONLY, observation_dict, plan_command, with_measured_scale
 
 # Measurements this close count as the same (the log rounds nothing, JSON keeps 17 digits).
 SAME_TOLERANCE = 1e-6
@@ -70,7 +70,7 @@ def _simulated(cfg, world_path: Path, start: dict[str, Any]):
     if world.name != start["world"]:
         raise ConfigError(str(world_path), "name", world.name, f"the run was recorded in the world "
                                                                f"{start['world']!r}: give its file with --world")
-    sim = SimSetup.build(cfg, world)
+    sim = SimSetup.build(cfg, world, board_heights=start.get("board_heights", True))
     sim.perception.depth = make_depth_estimator(cfg, simulated=True, seed=start["seed"])
     sim.perception.normals = make_normal_estimator(cfg, simulated=True, seed=start["seed"])
     return sim.perception, sim.pois
@@ -105,21 +105,27 @@ def _command(entry: dict[str, Any]) -> dict[str, Any]:
     return {k: entry[k] for k in PLANNED}
 
 
-def _replan(events: list[dict[str, Any]], observations: list[PoiObservation | None], cfg) -> list[PlanReplay]:
+def _replan(events: list[dict[str, Any]], observations: list[tuple[PoiObservation | None, str | None]],
+            cfg) -> list[PlanReplay]:
     """Every recorded PLAN again, from the replayed observation it was made from, with the replay's planner. The
-    run's choice of leg is kept: where it found the normal doubtful, the replay plans along the line of sight too
-    (that choice depends on the looks before, which a frame-by-frame replay does not re-decide)."""
+    run's choices are kept: where it found the normal doubtful, the replay plans along the line of sight too, and
+    where a measuring leg scaled the sign, the replay scales ground-only looks by the size it measured (those
+    choices depend on the looks before, which a frame-by-frame replay does not re-decide)."""
     mount = CameraMount.from_config(cfg.camera.mount)
     rows: list[PlanReplay] = []
-    seen, line_of_sight = -1, False
+    seen, line_of_sight, sign_size = -1, False, None
     for e in events:
         if e["event"] == "observation":
             seen, line_of_sight = seen + 1, False
         elif e["event"] == "doubtful_normal":
             line_of_sight = True
+        elif e["event"] == "scale_measured":
+            sign_size = e["sign_size"]
         elif e["event"] == "plan":
             row = PlanReplay(len(rows), e["t_s"], seen, line_of_sight, _command(e["command"]), None)
-            obs = observations[seen] if 0 <= seen < len(observations) else None
+            obs, cue = observations[seen] if 0 <= seen < len(observations) else (None, None)
+            if obs is not None and sign_size is not None and cue == GROUND_ONLY:
+                obs = with_measured_scale(obs, sign_size)
             if obs is None:
                 row.error = "nothing to plan from: the replayed look measured no POI"
             else:
@@ -191,10 +197,10 @@ def replay(run_dir: Path, *, config_path: Path | None, world_path: Path,
                                                                            method=start["method"])
     perception, pois = (_simulated(cfg, world_path, start) if "world" in start else _on_robot(cfg))
     rows: list[FrameReplay] = []
-    measured: list[PoiObservation | None] = []
+    measured: list[tuple[PoiObservation | None, str | None]] = []
     for i, (frame, recorded) in enumerate(zip(frames, observations)):
         sighting = perception.observe(frame, pois[recorded["poi"]], thorough=recorded.get("thorough", False))
-        measured.append(sighting.observation)
+        measured.append((sighting.observation, sighting.scale_cue))
         mine = _summary(sighting.found, sighting.match.score if sighting.match else None,
                         observation_dict(sighting.observation))
         theirs = _summary(recorded["found"], recorded.get("score"), recorded.get("observation"))

@@ -399,4 +399,4 @@ class GeometricDepth:
                    "normal_sigma_deg": math.degrees(fit.sigma_rad), "normal_support": support,
                    "normal_agreement": fit.agreement, "ground_lines": len(ground),
                    "z_board_m": board.z_m if board else None, "z_ground_m": ground[0].z_m if ground else None}
-        return SignGeometry(scale.z_m, estimate, scale.confidence, along_axis, details)
+        return SignGeometry(scale.z_m, estimate, scale.confidence, along_axis, scale.cue, details)

@@ -60,6 +60,7 @@ class Measurement:
     normal_method: str  # how the facade normal was found: fit (from depth), estimator, vanishing (its lines)
     normal_confidence: float
     details: dict = field(default_factory=dict)  # diagnostics for evaluations and logs, not read by the agent
+    scale_cue: str = "depth map"  # where the z-depth's scale came from: a depth map, or a geometric source's cue
 
 
 def bearing_rad(u: float, intrinsics: Intrinsics) -> float:
@@ -336,4 +337,4 @@ def _measure_geometry(image: np.ndarray, intrinsics: Intrinsics, sign: SignImage
                "normal_points": facade.points, "normal_inlier_share": facade.inlier_share, "text_edges_px": edges,
                "text_height_source": edge_source, "sign_to_text": sign_to_text, "centre_column_px": u, **g.details}
     return Measurement(observation, float(np.clip(g.depth_confidence * facade.confidence, 0.0, 1.0)), facade.method,
-                       facade.confidence, details)
+                       facade.confidence, details, g.scale_cue)

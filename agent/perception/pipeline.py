@@ -51,6 +51,7 @@ class Sighting:
     normal_method: str | None = None  # of a measured observation: see Measurement
     normal_confidence: float | None = None
     details: dict = field(default_factory=dict)  # the measurement's diagnostics
+    scale_cue: str | None = None  # of a measured observation: see Measurement
 
 
 class Perception:
@@ -111,7 +112,7 @@ class Perception:
             return Sighting(poi.name, True, reason, boxes, best, None, 0.0, timings, candidates)
         reason = f"matched {best.text!r} (score {best.score:.2f})"
         return Sighting(poi.name, True, reason, boxes, best, m.observation, best.score * m.confidence, timings,
-                        candidates, m.normal_method, m.normal_confidence, m.details)
+                        candidates, m.normal_method, m.normal_confidence, m.details, m.scale_cue)
 
     def measure_candidate(self, frame: Frame, candidate: PoiMatch, poi: PoiSpec) -> PoiObservation | None:
         """A box that was not accepted, measured as if it were the POI's sign (None when it cannot be): where to

@@ -50,6 +50,7 @@ class SignGeometry:
     normal: NormalEstimate
     depth_confidence: float
     center_z_depth_m: float | None
+    scale_cue: str  # where the z-depth's scale came from (see the source), e.g. "board", "ground", "board+ground"
     details: dict = field(default_factory=dict)
 
 
