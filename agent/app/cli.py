@@ -336,7 +336,7 @@ def cmd_bench_viewpoint(args: argparse.Namespace) -> int:
     report = run_viewpoint_bench(world_path=args.world, config_path=args.config, method=args.method,
                                  depth=args.depth, ablation=args.ablation, limit=args.limit,
                                  workers=args.workers, seed=args.seed, out_dir=args.out,
-                                 progress=not args.json)
+                                 progress=not args.json, board_heights=not args.no_board_heights)
     if args.json:
         _print_json(report)
     else:
@@ -552,6 +552,9 @@ def build_parser() -> argparse.ArgumentParser:
     bv.add_argument("--depth", choices=DEPTH_SOURCES, default=None,
                     help="one depth source (default: the paper-versus-ours set)")
     bv.add_argument("--ablation", action="store_true", help="also run Table 2's ablations")
+    bv.add_argument("--no-board-heights", action="store_true",
+                    help="withhold the sign boards' heights (geometric depth: the ground line and the measuring leg "
+                         "give the scale)")
     bv.add_argument("--limit", type=int, default=None, help="a seeded sample of N pairs")
     bv.add_argument("--workers", type=int, default=2, help="parallel worker processes (default 2)")
     _seed_option(bv, "the sample and every episode (episode seed = seed + pair index)")

@@ -116,14 +116,18 @@ def test_breakdown_bands_by_start_distance_and_visible_share():
 
 def test_default_variants_are_the_paper_against_ours():
     v = {x.key: x for x in select_variants("both", None, False)}
-    assert list(v) == ["paper/monocular", "exact/monocular", "exact/stereo"]
+    assert list(v) == ["paper/monocular", "exact/monocular", "exact/stereo", "exact/geometric"]
     assert (v["paper/monocular"].normal_source, v["paper/monocular"].options.refine) == ("sim", False)
     assert (v["exact/monocular"].normal_source, v["exact/monocular"].options.refine) == ("sim", True)
     assert (v["exact/stereo"].normal_source, v["exact/stereo"].options.refine) == ("fit", True)
+    assert v["exact/geometric"].options.refine and v["exact/geometric"].board_heights
 
 
 def test_method_and_depth_narrow_the_set_and_ablations_use_the_first_variant():
-    assert [x.key for x in select_variants("exact", None, False)] == ["exact/monocular", "exact/stereo"]
+    assert [x.key for x in select_variants("exact", None, False)] == ["exact/monocular", "exact/stereo",
+                                                                      "exact/geometric"]
+    unmeasured = select_variants("exact", "geometric", False, board_heights=False)
+    assert [x.key for x in unmeasured] == ["exact/geometric/no-board-heights"] and not unmeasured[0].board_heights
     assert [x.key for x in select_variants("both", "stereo", False)] == ["paper/stereo", "exact/stereo"]
     assert [x.key for x in select_variants("paper", "sim", False)] == ["paper/sim"]
     abl = {x.key: x for x in select_variants("both", None, True)}
@@ -326,7 +330,8 @@ def test_results_do_not_depend_on_the_worker_count(tmp_path):
 def test_the_reported_command_can_be_pasted_from_the_repository(monkeypatch, tmp_path):
     from agent.app.eval.bench import _command
 
-    args = dict(method="both", depth=None, ablation=True, limit=None, workers=2, seed=0, out_dir=Path("runs/b"))
+    args = dict(method="both", depth=None, ablation=True, limit=None, workers=2, seed=0, out_dir=Path("runs/b"),
+                board_heights=True)
     monkeypatch.chdir(Path(__file__).resolve().parents[2])
     assert _command(world_path=DEFAULT_WORLD, config_path=DEFAULT_ROBOT_CONFIG, **args) == (
         "gope bench viewpoint --world configs/worlds/kwanjeong_sim.yaml --config configs/robots/sim.yaml "

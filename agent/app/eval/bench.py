@@ -13,9 +13,13 @@ Variants (`select_variants`):
 - paper/monocular: method paper, the emulated monocular net's depth, the emulated normal net, no closed-loop
   re-planning (the paper has none);
 - exact/monocular: our method on the same inputs, with the full agent;
-- exact/stereo: our method on the simulated stereo camera's depth, normals fitted from depth, the full agent.
+- exact/stereo: our method on the simulated stereo camera's depth, normals fitted from depth, the full agent;
+- exact/geometric: our method with no depth at all: the facade's vanishing lines for the normal, the board height
+  (the world's, as a POI's `sign_height_m`) and the ground line for the scale.
 `--method` keeps that method's variants; `--depth X` replaces the depth sources by X (normals from the emulated net
-for monocular, fitted from depth otherwise). `--ablation` adds Table 2's three ablations on the configuration of
+for monocular, fitted from depth, or the geometric source's own). `--no-board-heights` withholds the boards'
+heights from every variant (a camera-only robot whose signs were never measured: the geometric source then scales
+by the ground line and PLAN's measuring leg; keys get a `/no-board-heights` part). `--ablation` adds Table 2's three ablations on the configuration of
 the first selected variant (paper/monocular unless --method exact).
 
 Each pair runs the whole agent (`run_episode`) on the mock base and camera with the target named, seeded with
@@ -51,7 +55,7 @@ from mocks.world import World, load_world
 
 # geometric: the normal from the facade's vanishing lines, which the source measures itself
 NORMALS_FOR_DEPTH = {"monocular": "sim", "stereo": "fit", "sim": "fit", "geometric": "fit"}
-DEFAULT_DEPTHS = {"paper": ("monocular",), "exact": ("monocular", "stereo")}
+DEFAULT_DEPTHS = {"paper": ("monocular",), "exact": ("monocular", "stereo", "geometric")}
 ABLATIONS = {"no-centralisation": {"centralize": False}, "no-rotation": {"rotate": False},
              "no-translation": {"translate": False}}
 TEST_SET_VERSION = "1"  # bump when what makes a view qualify changes outside the hashed inputs
@@ -72,11 +76,12 @@ class Variant:
     normal_source: str
     options: AgentOptions
     ablation: str | None = None
+    board_heights: bool = True  # the POIs carry their boards' heights
 
     @property
     def key(self) -> str:
-        base = f"{self.method}/{self.depth}"
-        return f"{base}/{self.ablation}" if self.ablation else base
+        parts = [self.method, self.depth] + ([] if self.board_heights else ["no-board-heights"])
+        return "/".join(parts + ([self.ablation] if self.ablation else []))
 
     def robot_config(self, cfg: RobotConfig) -> RobotConfig:
         new = cfg.with_overrides(depth_source=self.depth, method=self.method)
@@ -88,21 +93,23 @@ class Variant:
 
     def as_dict(self) -> dict[str, Any]:
         return {"key": self.key, "method": self.method, "depth": self.depth, "normal_source": self.normal_source,
-                "refine": self.options.refine, "options": asdict(self.options), "ablation": self.ablation}
+                "refine": self.options.refine, "options": asdict(self.options), "ablation": self.ablation,
+                "board_heights": self.board_heights}
 
 
 def _variant(method: str, depth: str) -> Variant:
     return Variant(method, depth, NORMALS_FOR_DEPTH[depth], AgentOptions(refine=method == "exact"))
 
 
-def select_variants(method: str, depth: str | None, ablation: bool) -> list[Variant]:
+def select_variants(method: str, depth: str | None, ablation: bool, board_heights: bool = True) -> list[Variant]:
     """The variants a `gope bench viewpoint` invocation runs (see the module docstring)."""
     if method not in ("both", "paper", "exact"):
         raise ConfigError("--method", "", method, "expected exact, paper or both")
     if depth is not None and depth not in NORMALS_FOR_DEPTH:
         raise ConfigError("--depth", "", depth, f"expected one of {', '.join(NORMALS_FOR_DEPTH)}")
     methods = ("paper", "exact") if method == "both" else (method,)
-    variants = [_variant(m, d) for m in methods for d in ((depth,) if depth else DEFAULT_DEPTHS[m])]
+    variants = [replace(_variant(m, d), board_heights=board_heights)
+                for m in methods for d in ((depth,) if depth else DEFAULT_DEPTHS[m])]
     if ablation:
         base = variants[0]
         variants += [replace(base, options=replace(base.options, **switches), ablation=name)
@@ -292,6 +299,9 @@ class _Worker:
                               perception=make_perception(cfg, simulated=True))
             else:
                 sim = SimSetup.build(cfg, self.world)
+            if not variant.board_heights:
+                sim = replace(sim, pois={n: replace(p, sign_height_m=None) for n, p in sim.pois.items()},
+                              board_heights=False)
             self._memo.wrap(sim.perception)
             self._latency[key] = _StepLatency(sim.perception, self._memo)
             self._setups[key] = sim
@@ -400,7 +410,8 @@ def _clock(seconds: float) -> str:
 # --- the benchmark ----------------------------------------------------------------------------------------------
 
 def run_viewpoint_bench(*, world_path: Path, config_path: Path, method: str, depth: str | None, ablation: bool,
-                        limit: int | None, workers: int, seed: int, out_dir: Path, progress: bool) -> dict[str, Any]:
+                        limit: int | None, workers: int, seed: int, out_dir: Path, progress: bool,
+                        board_heights: bool = True) -> dict[str, Any]:
     """Build (or load) the test set, run every selected variant on every pair, write report.json, report.md and
     plot.png into `out_dir`, and return the report."""
     if limit is not None and limit < 1:
@@ -410,7 +421,7 @@ def run_viewpoint_bench(*, world_path: Path, config_path: Path, method: str, dep
     if not 0 <= seed < MAX_SEED:
         raise ConfigError("--seed", "", seed, f"must be in [0, {MAX_SEED})")
     t0 = time.perf_counter()
-    variants = select_variants(method, depth, ablation)
+    variants = select_variants(method, depth, ablation, board_heights)
     cfg = load_robot_config(config_path)
     world = load_world(world_path)
     candidates = Candidates(world)
@@ -443,7 +454,8 @@ def run_viewpoint_bench(*, world_path: Path, config_path: Path, method: str, dep
     t_end = time.perf_counter()
     report = _report(cfg, world, candidates, cache, variants, pairs, results, limit, workers, seed,
                      dict(world_path=world_path, config_path=config_path, method=method, depth=depth,
-                          ablation=ablation, limit=limit, workers=workers, seed=seed, out_dir=out_dir),
+                          ablation=ablation, limit=limit, workers=workers, seed=seed, out_dir=out_dir,
+                          board_heights=board_heights),
                      dict(test_set_s=t_pairs - t0, episodes_wall_s=t_end - t_pairs, wall_time_s=t_end - t0,
                           episodes=len(pairs) * len(variants)))
     (out_dir / "report.json").write_text(json.dumps(report, indent=1))
@@ -493,9 +505,11 @@ def _report(cfg: RobotConfig, world: World, candidates: Candidates, cache: ViewC
     }
 
 
-def _command(*, world_path, config_path, method, depth, ablation, limit, workers, seed, out_dir) -> str:
+def _command(*, world_path, config_path, method, depth, ablation, limit, workers, seed, out_dir,
+             board_heights) -> str:
     parts = ["gope bench viewpoint", f"--world {display_path(world_path)}", f"--config {display_path(config_path)}",
              f"--method {method}"]
     parts += [f"--depth {depth}"] * (depth is not None) + ["--ablation"] * ablation
+    parts += ["--no-board-heights"] * (not board_heights)
     parts += [f"--limit {limit}"] * (limit is not None)
     return " ".join(parts + [f"--workers {workers}", f"--seed {seed}", f"--out {out_dir}"])
