@@ -153,7 +153,7 @@ def _run_on(sim: SimSetup, hw: SimHardware, *, poi, start, seed, options, run_di
     if hardware_hook is not None:
         camera = hardware_hook(hw.truth, camera)
     if recorder is not None:
-        camera = RecordingCamera(camera, recorder)
+        camera = RecordingCamera(camera, recorder, normals=cfg.perception.normal_source == "sim")
         base = RecordingBase(base, recorder, DiffDrive.from_config(cfg.base), clock.now, hw.truth.true_pose)
     sim.perception.depth = make_depth_estimator(cfg, simulated=True, seed=seed)
     sim.perception.normals = make_normal_estimator(cfg, simulated=True, seed=seed)

@@ -84,7 +84,7 @@ def real_run(*, config_path: Path, poi: str, assume_yes: bool, dry_plan: bool, o
     try:
         base = make_base(cfg, clock)
         if recorder is not None:
-            camera = RecordingCamera(camera, recorder)
+            camera = RecordingCamera(camera, recorder, normals=cfg.perception.normal_source == "sim")
             base = RecordingBase(base, recorder, DiffDrive.from_config(cfg.base), clock.now)
         with RunLog(run_dir / "events.jsonl", clock.now, echo) as log, camera, base:
             log.event("start", poi=poi, config=cfg.source, depth=cfg.depth.source, method=cfg.planner.method,

@@ -21,13 +21,17 @@ from agent.kinematics import Odometry
 
 RECORDING_NAME = "run.mcap"
 DEFAULT_MAX_BYTES = 2 << 30  # camera frames stop at 2 GiB; the other topics go on
+# /odom, /tf and /sim/true_pose at most this often while the wheels turn (the executor reads them at 50 Hz; each
+# message costs the writer ~0.4 ms of Python), and always at each start and stop, so a pose at rest is recorded.
+ODOMETRY_RATE_HZ = 25.0
 
 
 class RecordingCamera:
-    """A camera whose frames (colour, and depth and normals where the frame has them) are recorded as read."""
+    """A camera whose frames (colour, and depth where the frame has it) are recorded as read; the simulator's
+    per-pixel normals (3.7 MB a frame at 640x480) only with `normals`, when the run's normal source reads them."""
 
-    def __init__(self, camera, recorder: RunRecorder) -> None:
-        self.inner, self.recorder = camera, recorder
+    def __init__(self, camera, recorder: RunRecorder, *, normals: bool) -> None:
+        self.inner, self.recorder, self.normals = camera, recorder, normals
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
@@ -38,7 +42,7 @@ class RecordingCamera:
         self.recorder.camera(frame.stamp_s, frame.color, k.fx, k.fy, k.cx, k.cy)
         if frame.depth_m is not None:
             self.recorder.depth(frame.stamp_s, frame.depth_m)
-        if frame.normals is not None:
+        if self.normals and frame.normals is not None:
             self.recorder.normals(frame.stamp_s, frame.normals)
         return frame
 
@@ -57,6 +61,8 @@ class RecordingBase:
                  true_pose: Callable[[], tuple[float, float, float]] | None = None) -> None:
         self.inner, self.recorder, self.drive, self.now, self.true_pose = base, recorder, drive, now, true_pose
         self.odometry = Odometry(drive)
+        self._recorded_s = -math.inf
+        self._was_moving = False
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.inner, name)
@@ -67,11 +73,15 @@ class RecordingBase:
 
     def read_wheels(self) -> WheelState:
         wheels = self.inner.read_wheels()
-        x, y, yaw = self.odometry.update(wheels)
-        self.recorder.odometry(wheels.stamp_s, x, y, yaw,
-                               *self.drive.body_velocity(wheels.left_rad_s, wheels.right_rad_s))
-        if self.true_pose is not None:
-            self.recorder.true_pose(wheels.stamp_s, *self.true_pose())
+        x, y, yaw = self.odometry.update(wheels)  # every reading integrated, whichever are recorded
+        moving = wheels.left_rad_s != 0.0 or wheels.right_rad_s != 0.0
+        due = wheels.stamp_s - self._recorded_s >= 1.0 / ODOMETRY_RATE_HZ - 1e-6  # stamps are sums of floats
+        if due or moving != self._was_moving:
+            self._recorded_s, self._was_moving = wheels.stamp_s, moving
+            self.recorder.odometry(wheels.stamp_s, x, y, yaw,
+                                   *self.drive.body_velocity(wheels.left_rad_s, wheels.right_rad_s))
+            if self.true_pose is not None:
+                self.recorder.true_pose(wheels.stamp_s, *self.true_pose())
         return wheels
 
     def __enter__(self) -> "RecordingBase":

@@ -39,13 +39,15 @@ def test_every_topic_is_recorded_with_sensible_counts(run):
     observations = sum(e["event"] == "observation" for e in events)
     plans = sum(e["event"] == "plan" for e in events)
     assert result.outcome == "done", result.reason
-    for topic in ("/camera/image/compressed", "/camera/camera_info", "/camera/depth", "/camera/normals"):
+    for topic in ("/camera/image/compressed", "/camera/camera_info", "/camera/depth"):
         assert len(by_topic[topic]) == observations, topic  # one frame per perception step
+    assert "/camera/normals" not in by_topic  # the run's normals are fitted to depth: the simulator's are not read
     assert len(by_topic["/camera/annotations"]) == observations == len(by_topic["/gope/detections"])
     assert len(by_topic["/gope/events"]) == len(events) and len(by_topic["/rosout"]) >= len(events)
     assert len(by_topic["/gope/plan"]) == plans == len(by_topic["/gope/viewpoint"]) >= 1
     cycles = sum(e["cycles"] for e in result.executions)
-    assert len(by_topic["/odom"]) >= cycles and len(by_topic["/tf"]) == len(by_topic["/odom"])
+    # odometry decimated to 25 Hz from the executor's 50 Hz, plus a message at each start and stop
+    assert cycles / 2 <= len(by_topic["/odom"]) < cycles and len(by_topic["/tf"]) == len(by_topic["/odom"])
     assert len(by_topic["/sim/true_pose"]) == len(by_topic["/odom"])  # the simulator's truth beside odometry
     assert len(by_topic["/cmd_vel"]) >= cycles and len(by_topic["/tf_static"]) == 1
 
