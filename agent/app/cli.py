@@ -474,8 +474,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("replay", help="run perception again on a recorded dry-run's frames",
                         description="Perception on the frames of RUN_DIR/run.mcap, frame by frame beside what the run "
                                     "measured (match, score, bearing, z-depth, normal, height ratio), every "
-                                    "planned command re-planned from the replayed look, and what changed. With the run's own config the numbers are the same; give --config to "
-                                    "see what a changed setting would have done, without driving again.")
+                                    "planned command re-planned from the replayed look, and what changed. With the "
+                                    "run's own config the numbers are the same; give --config to see what a changed "
+                                    "setting would have done, without driving again.")
     rp.add_argument("run_dir", type=Path, metavar="RUN_DIR",
                     help="a run folder holding run.mcap, or a folder of run folders: then the per-POI figures "
                          "(paper / strict distance accuracy, template accuracy) recorded and replayed, as the "
