@@ -17,6 +17,7 @@ import functools
 import math
 import zlib
 from dataclasses import dataclass
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -24,7 +25,7 @@ import numpy as np
 from agent.kernel.interfaces import Intrinsics
 from mocks import textures as tx
 from mocks.disk_cache import cache_path, load_arrays, store_arrays
-from mocks.world import Facade, Sign, World
+from mocks.world import Facade, Occluder, Sign, World
 
 NEAR_M = 0.05
 FACADE_PX_PER_M = 96.0
@@ -124,37 +125,54 @@ def _lit(img: np.ndarray, shade: np.ndarray | float) -> np.ndarray:
     return np.clip(img.astype(np.float32) * s, 0, 255).astype(np.uint8)
 
 
-class _SceneBuilder:
-    """Collects surfaces (their geometry and atlas item) while the textures are generated."""
+Texture = Callable[[float], np.ndarray]  # pixels per metre -> a surface's lit texture, tx.texture_size() large
 
-    def __init__(self, world: World) -> None:
+
+class _SceneBuilder:
+    """The surfaces of a world (their geometry, atlas item and how to draw their texture), then their textures."""
+
+    def __init__(self, world: World, signs: tuple[Sign, ...]) -> None:
         self.world = world
         self.atlas = tx.TextureAtlas()
+        self.textures: list[tuple[Texture, tuple[float, float], float, int, bool]] = []  # size_m, px/m, min px, wrap
         self.surfaces: list[tuple[int, float, float, float, int, int, float]] = []  # item, z0, z1, len, sign, occ, bias
         self.segments: list[tuple[np.ndarray, np.ndarray, int]] = []  # start, end, surface
         self.cylinders: list[tuple[tuple[float, float], float, int]] = []  # centre, radius, surface
+        self.facades()
+        self.signs(signs)
+        self.occluders()
 
-    def surface(self, levels: list[np.ndarray], z0: float, z1: float, length_m: float, *, sign: int = -1,
-                occluder: int = -1, bias_m: float = 0.0, wrap_x: bool = False) -> int:
-        item = self.atlas.add(levels, wrap_x)
-        self.surfaces.append((item, z0, z1, length_m, sign, occluder, bias_m))
+    def surface(self, texture: Texture, size_m: tuple[float, float], px_per_m: float, z0: float, z1: float, *,
+                min_px: int = 4, sign: int = -1, occluder: int = -1, bias_m: float = 0.0, wrap_x: bool = False) -> int:
+        """A surface `size_m` (length along it, height) large, its texture `px_per_m` at full resolution."""
+        self.textures.append((texture, size_m, px_per_m, min_px, wrap_x))
+        self.surfaces.append((len(self.textures) - 1, z0, z1, size_m[0], sign, occluder, bias_m))
         return len(self.surfaces) - 1
+
+    def texture_scale(self, then: list[tx.Size]) -> float:
+        """The largest of full, half, quarter, ... resolution at which the surfaces' textures fit the atlas together
+        with single-level images of sizes `then` (the ground and the sky, added after them)."""
+        return tx.fitting_scale(lambda scale: [tx.mip_sizes(*tx.texture_size(*size_m, ppm * scale, min_px))
+                                               for _, size_m, ppm, min_px, _ in self.textures] + [[s] for s in then])
+
+    def draw_textures(self, scale: float) -> None:
+        """Draw every surface's texture, `scale` times its full resolution, into the atlas."""
+        for draw, _, ppm, _, wrap_x in self.textures:
+            self.atlas.add(tx.mip_chain(draw(ppm * scale)), wrap_x)
 
     def facades(self) -> None:
         for f in self.world.facades:
-            img = _facade_image(self.world.seed, f)
-            lit = _lit(img, float(_shade(f.normal, self.world)))
-            surface = self.surface(tx.mip_chain(lit), 0.0, f.height_m, f.length_m)
+            texture = functools.partial(_facade_texture, self.world.seed, f, float(_shade(f.normal, self.world)))
+            surface = self.surface(texture, (f.length_m, f.height_m), FACADE_PX_PER_M, 0.0, f.height_m)
             self.segments.append((np.array(f.start, float), np.array(f.end, float), surface))
 
     def signs(self, signs: tuple[Sign, ...]) -> None:
         facades = {f.name: f for f in self.world.facades}
         for i, s in enumerate(signs):
-            img = tx.sign_texture(s.text, s.width_m, s.height_m, SIGN_PX_PER_M, s.background_bgr, s.text_bgr,
-                                  s.font, s.bold)
             light = 0.5 * (1.0 + float(_shade(facades[s.facade].normal, self.world)))  # signs are lit boxes
-            surface = self.surface(tx.mip_chain(_lit(img, light)), s.z_m - s.height_m / 2, s.z_m + s.height_m / 2,
-                                   s.width_m, sign=i, bias_m=SIGN_BIAS_M)
+            surface = self.surface(functools.partial(_sign_texture, s, light), (s.width_m, s.height_m), SIGN_PX_PER_M,
+                                   s.z_m - s.height_m / 2, s.z_m + s.height_m / 2, min_px=tx.SIGN_MIN_PX, sign=i,
+                                   bias_m=SIGN_BIAS_M)
             left = np.array([s.x_m, s.y_m]) - s.width_m / 2 * s.right
             self.segments.append((left, left + s.width_m * s.right, surface))
 
@@ -163,25 +181,44 @@ class _SceneBuilder:
             height = o.z_max_m - o.z_min_m
             if o.shape == "cylinder":
                 assert o.radius_m is not None
-                circumference = 2 * math.pi * o.radius_m
-                img = tx.occluder_texture(o.texture, circumference, height, OCCLUDER_PX_PER_M,
-                                          _texture_rng(self.world, "occluder", o.name), o.color_bgr, periodic=True)
-                angles = (np.arange(img.shape[1]) + 0.5) / img.shape[1] * 2 * math.pi
-                shade = _shade(np.stack([np.cos(angles), np.sin(angles)], 1), self.world)
-                surface = self.surface(tx.mip_chain(_lit(img, shade)), o.z_min_m, o.z_max_m, circumference,
-                                       occluder=i, wrap_x=True)
+                size_m = (2 * math.pi * o.radius_m, height)
+                surface = self.surface(functools.partial(_cylinder_texture, self.world, o, size_m), size_m,
+                                       OCCLUDER_PX_PER_M, o.z_min_m, o.z_max_m, occluder=i, wrap_x=True)
                 self.cylinders.append((o.center, o.radius_m, surface))
                 continue
             corners = o.box_corners()
             for k in range(4):
                 p0, p1 = corners[k], corners[(k + 1) % 4]
-                length = float(np.hypot(*(p1 - p0)))
-                normal = np.array([p1[1] - p0[1], p0[0] - p1[0]]) / length
-                img = tx.occluder_texture(o.texture, length, height, OCCLUDER_PX_PER_M,
-                                          _texture_rng(self.world, "occluder", o.name, k), o.color_bgr)
-                surface = self.surface(tx.mip_chain(_lit(img, float(_shade(normal, self.world)))), o.z_min_m,
-                                       o.z_max_m, length, occluder=i)
+                size_m = (float(np.hypot(*(p1 - p0))), height)
+                normal = np.array([p1[1] - p0[1], p0[0] - p1[0]]) / size_m[0]
+                texture = functools.partial(_box_face_texture, self.world, o, k, size_m,
+                                            float(_shade(normal, self.world)))
+                surface = self.surface(texture, size_m, OCCLUDER_PX_PER_M, o.z_min_m, o.z_max_m, occluder=i)
                 self.segments.append((p0, p1, surface))
+
+
+# The textures of `_SceneBuilder.surface`, drawn at the resolution the atlas has room for.
+
+def _facade_texture(world_seed: int, f: Facade, shade: float, px_per_m: float) -> np.ndarray:
+    return _lit(_facade_image(world_seed, f, px_per_m), shade)
+
+
+def _sign_texture(s: Sign, light: float, px_per_m: float) -> np.ndarray:
+    return _lit(tx.sign_texture(s.text, s.width_m, s.height_m, px_per_m, s.background_bgr, s.text_bgr, s.font,
+                                s.bold), light)
+
+
+def _cylinder_texture(world: World, o: Occluder, size_m: tuple[float, float], px_per_m: float) -> np.ndarray:
+    img = tx.occluder_texture(o.texture, *size_m, px_per_m, _texture_rng(world, "occluder", o.name), o.color_bgr,
+                              periodic=True)
+    angles = (np.arange(img.shape[1]) + 0.5) / img.shape[1] * 2 * math.pi
+    return _lit(img, _shade(np.stack([np.cos(angles), np.sin(angles)], 1), world))
+
+
+def _box_face_texture(world: World, o: Occluder, face: int, size_m: tuple[float, float], shade: float,
+                      px_per_m: float) -> np.ndarray:
+    return _lit(tx.occluder_texture(o.texture, *size_m, px_per_m, _texture_rng(world, "occluder", o.name, face),
+                                    o.color_bgr), shade)
 
 
 @functools.lru_cache(maxsize=1)  # renderers of one world share its scene; template worlds must not pile up
@@ -203,15 +240,14 @@ def _prepare(world: World, on_disk: bool) -> _Scene:
 def _generate(world: World) -> _Scene:
     """Generate every texture of the world into one atlas and lay its surfaces out as arrays."""
     signs = tuple(world.all_signs())
-    b = _SceneBuilder(world)
-    b.facades()
-    b.signs(signs)
-    b.occluders()
+    b = _SceneBuilder(world, signs)
     light = world.lighting
     ground_block, tile_x, zone_y, tile_px = _ground_block(
         world, light.ambient + (1 - light.ambient) * light.sun_direction[2])
+    sky_strip = tx.sky_strip(world.sky.horizon_bgr, world.sky.zenith_bgr, SKY_ROWS, SKY_MAX_TAN)
+    b.draw_textures(b.texture_scale([(im.shape[1], im.shape[0]) for im in (ground_block, sky_strip)]))
     ground_item = b.atlas.add([ground_block])
-    sky_item = b.atlas.add([tx.sky_strip(world.sky.horizon_bgr, world.sky.zenith_bgr, SKY_ROWS, SKY_MAX_TAN)])
+    sky_item = b.atlas.add([sky_strip])
     b.atlas.pack()
 
     items, z0, z1, length, sign_index, occluder_index, bias = (np.array(c) for c in zip(*b.surfaces))
@@ -248,10 +284,10 @@ _SCENE_ARRAYS = {f.name for f in dataclasses.fields(_Scene)} - {"signs", "sky_x"
 
 
 @functools.lru_cache(maxsize=256)
-def _facade_image(world_seed: int, facade: Facade) -> np.ndarray:
+def _facade_image(world_seed: int, facade: Facade, px_per_m: float) -> np.ndarray:
     """A facade's texture, generated once per process: the street and each sign template's one-facade copy of it
     (mocks/sign_templates.py) share it. Callers must not write to it."""
-    img = tx.facade_texture(facade.texture, facade.length_m, facade.height_m, FACADE_PX_PER_M,
+    img = tx.facade_texture(facade.texture, facade.length_m, facade.height_m, px_per_m,
                             np.random.default_rng([world_seed, zlib.crc32(b"facade"), zlib.crc32(facade.name.encode())]),
                             facade.color_bgr, facade.shopfront)
     img.flags.writeable = False
@@ -606,7 +642,7 @@ class Renderer:
 
     def _surface_tables(self, columns: _Columns, pose: Pose) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per entry: z-depth, the normal facing the camera in the optical frame, and the sign index (-1: none)."""
-        sc, k = self._scene, self.intrinsics
+        sc = self._scene
         _, _, cam_z, yaw = pose
         fwd = np.array([math.cos(yaw), math.sin(yaw)])
         left = np.array([-fwd[1], fwd[0]])

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import typing
 from dataclasses import dataclass
+from typing import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -55,6 +56,11 @@ def grain(height: int, width: int, rng: np.random.Generator) -> np.ndarray:
     return rng.standard_normal((height, width), dtype=np.float32)
 
 
+def texture_size(length_m: float, height_m: float, px_per_m: float, min_px: int = 4) -> tuple[int, int]:
+    """(width, height) in pixels of a texture of this many metres at `px_per_m`: what the generators make."""
+    return max(min_px, round(length_m * px_per_m)), max(min_px, round(height_m * px_per_m))
+
+
 def _tint(base_bgr: tuple[float, float, float], shade: np.ndarray) -> np.ndarray:
     """Colour image base * shade (shade ~1), float32 H x W x 3."""
     return shade[..., None] * np.asarray(base_bgr, np.float32)[None, None, :]
@@ -73,7 +79,7 @@ SHOPFRONT_TOP_M = 3.4  # ground storey with display windows and the fascia where
 def facade_texture(kind: str, length_m: float, height_m: float, px_per_m: float, rng: np.random.Generator,
                    base_bgr: tuple[int, int, int] | None = None, shopfront: bool = True) -> np.ndarray:
     """A facade: brick, plaster or glass bands, windows on the upper floors, optionally a shopfront below."""
-    w, h = max(4, round(length_m * px_per_m)), max(4, round(height_m * px_per_m))
+    w, h = texture_size(length_m, height_m, px_per_m)
     if kind == "brick":
         img = _brick(w, h, px_per_m, rng, base_bgr or (70, 90, 150))
     elif kind == "plaster":
@@ -248,7 +254,7 @@ OCCLUDER_COLOURS: dict[str, tuple[int, int, int]] = {
 def occluder_texture(kind: str, length_m: float, height_m: float, px_per_m: float, rng: np.random.Generator,
                      base_bgr: tuple[int, int, int] | None = None, periodic: bool = False) -> np.ndarray:
     """The skin of an occluder face (box side), or with `periodic` the unrolled mantle of a cylinder."""
-    w, h = max(4, round(length_m * px_per_m)), max(4, round(height_m * px_per_m))
+    w, h = texture_size(length_m, height_m, px_per_m)
     if kind not in OCCLUDER_COLOURS:
         raise ValueError(f"unknown occluder texture {kind!r}")
     base = base_bgr or OCCLUDER_COLOURS[kind]
@@ -294,13 +300,16 @@ def _van(w: int, h: int, ppm: float, rng: np.random.Generator, body: tuple[int, 
 
 # --- signs and sky ----------------------------------------------------------------------------------------------
 
+SIGN_MIN_PX = 8
+
+
 def sign_texture(text: str, width_m: float, height_m: float, px_per_m: float, background_bgr: tuple[int, int, int],
                  text_bgr: tuple[int, int, int], font: str, bold: bool = False, supersample: int = 3) -> np.ndarray:
     """A sign board: background, a thin border in the text colour, and the text as large as fits, anti-aliased.
 
     Drawn `supersample` times larger with LINE_AA, then area-reduced, so strokes are smooth at any font size.
     """
-    w, h = max(8, round(width_m * px_per_m)), max(8, round(height_m * px_per_m))
+    w, h = texture_size(width_m, height_m, px_per_m, SIGN_MIN_PX)
     big_w, big_h = w * supersample, h * supersample
     img = np.empty((big_h, big_w, 3), np.uint8)
     img[:] = background_bgr
@@ -328,13 +337,39 @@ def sky_strip(horizon_bgr: tuple[int, int, int], zenith_bgr: tuple[int, int, int
 
 # --- atlas ------------------------------------------------------------------------------------------------------
 
+Size = tuple[int, int]  # width, height in pixels
+
+# cv2.remap, which samples the atlas, refuses a source image with a side of SHRT_MAX (32767) pixels or more.
+MAX_ATLAS_SIDE = 32766
+
+
+def mip_sizes(width: int, height: int, min_size: int = 2) -> list[Size]:
+    """The (width, height) of each level `mip_chain` makes of an image this large."""
+    sizes = [(width, height)]
+    while min(sizes[-1]) >= 2 * min_size:
+        w, h = sizes[-1]
+        sizes.append(((w + 1) // 2, (h + 1) // 2))
+    return sizes
+
+
 def mip_chain(img: np.ndarray, min_size: int = 2) -> list[np.ndarray]:
     """Level 0 is the image; each next level halves both sides by area averaging, down to `min_size`."""
     levels = [img]
-    while min(levels[-1].shape[:2]) >= 2 * min_size:
-        h, w = levels[-1].shape[:2]
-        levels.append(cv2.resize(levels[-1], ((w + 1) // 2, (h + 1) // 2), interpolation=cv2.INTER_AREA))
+    for size in mip_sizes(img.shape[1], img.shape[0], min_size)[1:]:
+        levels.append(cv2.resize(levels[-1], size, interpolation=cv2.INTER_AREA))
     return levels
+
+
+def fitting_scale(chains_at: Callable[[float], list[list[Size]]]) -> float:
+    """The largest of 1, 1/2, 1/4, ... at which the mip chains `chains_at(scale)` fit one atlas: a world with more
+    or larger surfaces than an atlas holds at full resolution gets coarser textures rather than no picture."""
+    scale, chains = 1.0, chains_at(1.0)
+    while not TextureAtlas.fits(chains):
+        coarser = chains_at(scale / 2)
+        if coarser == chains:  # every texture is at its smallest: more surfaces than an atlas has room for
+            TextureAtlas.layout(chains)  # raises, saying how
+        scale, chains = scale / 2, coarser
+    return scale
 
 
 @dataclass(frozen=True)
@@ -371,27 +406,46 @@ class TextureAtlas:
         self._pending.append((levels, wrap_x))
         return len(self._pending) - 1
 
-    def pack(self) -> None:
-        """Shelf-pack all levels, tallest first, into one image."""
-        p = self.PAD
-        rects = []  # (height, width, item, level)
-        for item, (levels, _) in enumerate(self._pending):
-            for lvl, im in enumerate(levels):
-                if im.shape[1] + 2 * p > self.WIDTH:
-                    raise ValueError(f"texture {item} is {im.shape[1]} px wide, more than the atlas ({self.WIDTH})")
-                rects.append((im.shape[0] + 2 * p, im.shape[1] + 2 * p, item, lvl))
-        rects.sort(key=lambda r: -r[0])
+    @classmethod
+    def _shelves(cls, chains: Sequence[Sequence[Size]]) -> tuple[dict[tuple[int, int], tuple[int, int]], float]:
+        """Shelf-pack every level, tallest first: the top-left of each padded level by (item, level), and the
+        height the atlas needs (more than MAX_ATLAS_SIDE, or more than WIDTH for a level too wide: does not fit)."""
+        p = cls.PAD
+        rects = sorted(((h + 2 * p, w + 2 * p, item, lvl) for item, sizes in enumerate(chains)
+                        for lvl, (w, h) in enumerate(sizes)), key=lambda r: -r[0])
+        if any(w > cls.WIDTH for _, w, _, _ in rects):
+            return {}, math.inf
         places: dict[tuple[int, int], tuple[int, int]] = {}
         x = y = shelf_h = 0
         for h, w, item, lvl in rects:
-            if x + w > self.WIDTH:
+            if x + w > cls.WIDTH:
                 x, y, shelf_h = 0, y + shelf_h, 0
             places[(item, lvl)] = (x, y)
             x += w
             shelf_h = max(shelf_h, h)
-        total_h = y + shelf_h
-        if total_h > 32000:
-            raise ValueError(f"texture atlas would be {total_h} px tall; lower the texture resolution")
+        return places, y + shelf_h
+
+    @classmethod
+    def fits(cls, chains: Sequence[Sequence[Size]]) -> bool:
+        """Whether textures with these mip level sizes fit one atlas."""
+        return cls._shelves(chains)[1] <= MAX_ATLAS_SIDE
+
+    @classmethod
+    def layout(cls, chains: Sequence[Sequence[Size]]) -> tuple[dict[tuple[int, int], tuple[int, int]], int]:
+        """The shelf packing of `_shelves`; raises ValueError if it does not fit."""
+        places, height = cls._shelves(chains)
+        if height == math.inf:
+            widest = max(w for sizes in chains for w, _ in sizes)
+            raise ValueError(f"a texture is {widest} px wide, more than the atlas ({cls.WIDTH - 2 * cls.PAD})")
+        if height > MAX_ATLAS_SIDE:
+            raise ValueError(f"the textures ({len(chains)}) need an atlas {height} px tall, more than OpenCV "
+                             f"samples ({MAX_ATLAS_SIDE})")
+        return places, int(height)
+
+    def pack(self) -> None:
+        """Shelf-pack all levels into one image."""
+        p = self.PAD
+        places, total_h = self.layout([[(im.shape[1], im.shape[0]) for im in levels] for levels, _ in self._pending])
         atlas = np.zeros((total_h, self.WIDTH, 3), np.uint8)
         for item, (levels, wrap_x) in enumerate(self._pending):
             xs, ys, ws, hs = [], [], [], []

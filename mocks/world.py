@@ -37,6 +37,8 @@ MAX_GRID_NODES = 10_000  # the shipped street has 308; each node is checked for 
 # The renderer textures a facade in one piece, 96 px a metre, in an atlas 8192 px wide (mocks/renderer.py,
 # mocks/textures.py): a longer front is several facades. The shipped street's longest is 68 m.
 MAX_FACADE_LENGTH_M = 80.0
+# The renderer keeps a 516 px band of ground texture per zone in the atlas (at most 32766 px tall, mocks/textures.py).
+MAX_GROUND_ZONES = 32
 
 _GEOMETRY_TOLERANCE_M = 1e-6
 
@@ -226,6 +228,10 @@ class GroundZone:
 class Ground:
     texture: GroundTexture = "asphalt"
     zones: tuple[GroundZone, ...] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.zones) > MAX_GROUND_ZONES:
+            raise invalid("zones", MISSING, f"{len(self.zones)} zones: expected at most {MAX_GROUND_ZONES}")
 
 
 @section
