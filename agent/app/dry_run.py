@@ -253,11 +253,11 @@ def _write_artifacts(sim: SimSetup, run_dir: Path, result: EpisodeResult, snapsh
     if result.optimal_viewpoint:
         ov = result.optimal_viewpoint
         view.draw_pose(img, ov["x"], ov["y"], math.radians(ov["yaw_deg"]), (0, 160, 0), "optimal viewpoint")
-    for pose, cmd in plans:  # planned: the camera path the command would give, from where it was planned
-        points = [camera_world_pose(*p, cfg.camera.mount)[:2] for p in planned_poses(pose, cmd)]
-        view.draw_path(img, points, (255, 120, 0))
     view.draw_path(img, [camera_world_pose(x, y, yaw, cfg.camera.mount)[:2] for _, x, y, yaw in base.trajectory],
                    (0, 0, 230))
+    for pose, cmd in plans:  # planned: the camera path the command would give, from where it was planned
+        points = [camera_world_pose(*p, cfg.camera.mount)[:2] for p in planned_poses(pose, cmd)]
+        view.draw_path(img, points, (255, 120, 0), dashed=True)  # over the driven path, which it mostly matches
     for x, y, yaw in legs:
         view.draw_pose(img, x, y, yaw, (0, 140, 255), "measuring leg")
     if result.collision:
@@ -283,8 +283,8 @@ def _odometry_in_world(start: dict[str, float], odom: tuple[float, float, float]
 
 
 def _legend(img: np.ndarray) -> None:
-    entries = [((255, 120, 0), "planned path"), ((0, 0, 230), "driven path (true)"), ((200, 0, 200), "odometry"),
-               ((0, 160, 0), "optimal viewpoint")]
+    entries = [((255, 120, 0), "planned path (dashed)"), ((0, 0, 230), "driven path (true)"),
+               ((200, 0, 200), "odometry"), ((0, 160, 0), "optimal viewpoint")]
     for i, (colour, text) in enumerate(entries):
         y = 18 + 18 * i
         cv2.line(img, (10, y), (34, y), colour, 3, cv2.LINE_AA)
