@@ -11,15 +11,21 @@ from __future__ import annotations
 import math
 from dataclasses import field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 from agent.depth_source import DepthSource
 from agent.geometry import Method
 from agent.kernel.camera_config import CameraConfig
-from agent.kernel.validation import section, spec
+from agent.kernel.config_error import MISSING, shown
+from agent.kernel.validation import invalid, section, spec
 from agent.kernel.wheel_base import WheelBaseConfig
 
 PlanMethod = Method
+MAX_DEPTH_M = 1000.0  # farther than a camera reads a sign
+MAX_COORDINATE_M = 10_000.0  # a map pose, as a world's coordinates (mocks/world.py): within 10 km of the origin
+InputMean = Annotated[float, spec(ge=0, le=1, doc="the mean of an RGB channel in [0, 1]")]
+InputStd = Annotated[float, spec(gt=0, le=1, doc="the spread an RGB channel in [0, 1] is divided by")]
+DetectionScale = Annotated[float, spec(gt=0, le=4)]
 
 
 @section
@@ -30,19 +36,16 @@ class MonocularDepthConfig:
     # metric: output is metres; normalized: output in [0, 1] (1 = far) times scale_m, as the paper's Taskonomy net;
     # inverse_relative: MiDaS / Depth-Anything style relative inverse depth, metres = 1 / (scale * out + shift).
     output: Literal["metric", "normalized", "inverse_relative"] = "normalized"
-    scale_m: float = spec(19.2, gt=0, doc="the paper's distance correction M")
-    inverse_scale: float = spec(1.0, gt=0)
-    inverse_shift: float = 0.0
+    scale_m: float = spec(19.2, gt=0, le=MAX_DEPTH_M, doc="the paper's distance correction M")
+    # 1 / metres per unit of output, and 1 / metres: within these a net's output of about 1 is 1 mm or farther
+    inverse_scale: float = spec(1.0, gt=0, le=1000)
+    inverse_shift: float = spec(0.0, ge=-1000, le=1000)
     input_width: int = spec(256, ge=16, le=4096)
     input_height: int = spec(256, ge=16, le=4096)
     # The net's input: RGB in [0, 1], minus mean, over std, per channel. The default maps to [-1, 1] (Taskonomy);
     # MiDaS / Depth Anything use the ImageNet values (0.485, 0.456, 0.406) / (0.229, 0.224, 0.225).
-    input_mean: tuple[float, float, float] = (0.5, 0.5, 0.5)
-    input_std: tuple[float, float, float] = (0.5, 0.5, 0.5)
-
-    def __post_init__(self) -> None:
-        if any(s <= 0 for s in self.input_std):
-            raise ValueError(f"depth.monocular.input_std must be > 0 per channel, got {list(self.input_std)}")
+    input_mean: tuple[InputMean, InputMean, InputMean] = (0.5, 0.5, 0.5)
+    input_std: tuple[InputStd, InputStd, InputStd] = (0.5, 0.5, 0.5)
 
 
 @section
@@ -110,7 +113,7 @@ class AgentConfig:
 
 @section
 class PerceptionConfig:
-    detection_scales: tuple[float, ...] = (1.0, 2.0)
+    detection_scales: tuple[DetectionScale, ...] = (1.0, 2.0)
     # refine: the smallest scale sees the whole frame, larger ones only where it saw text it could not resolve
     # (fast); full: every scale sees the whole frame (finds even text the smallest scale gives no response to).
     multiscale: Literal["refine", "full"] = "refine"
@@ -125,14 +128,14 @@ class PerceptionConfig:
     normal_model: str | None = None
 
     def __post_init__(self) -> None:
-        if not self.detection_scales or any(s <= 0 or s > 4 for s in self.detection_scales):
-            raise ValueError("perception.detection_scales must be a non-empty list of numbers in (0, 4]")
+        if not self.detection_scales:
+            raise invalid("detection_scales", MISSING, "expected at least one scale")
 
 
 @section
 class MapPose:
-    x_m: float
-    y_m: float
+    x_m: float = spec(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M)
+    y_m: float = spec(ge=-MAX_COORDINATE_M, le=MAX_COORDINATE_M)
     yaw_deg: float = spec(ge=-360, le=360)
 
 
@@ -165,7 +168,7 @@ class RobotConfig:
         names = [p.name for p in self.pois]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
-            raise ValueError(f"pois: duplicate POI name(s) {', '.join(dupes)}")
+            raise invalid("pois", MISSING, f"duplicate POI name(s) {', '.join(shown(d) for d in dupes)}")
 
     def resolve(self, relative: str) -> Path:
         """A path from the config, relative to the config file's folder."""

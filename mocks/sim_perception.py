@@ -57,7 +57,7 @@ class SimDepthErrorConfig:
 
     scale_sigma: float = spec(0.15, ge=0, le=1, doc="per-image multiplicative depth scale error, one sigma")
     spatial_sigma: float = spec(0.10, ge=0, le=1, doc="smooth spatial relative depth error, one sigma")
-    spatial_scale_px: float = spec(80.0, gt=0, doc="correlation length of the spatial error")
+    spatial_scale_px: float = spec(80.0, gt=0, le=8192, doc="correlation length of the spatial error, pixels")
     normal_sigma_deg: float = spec(15.0, ge=0, le=90, doc="angular error of the simulated normal network")
 
 

@@ -10,7 +10,11 @@ from __future__ import annotations
 import math
 from dataclasses import field
 
-from agent.kernel.validation import section, spec
+from agent.kernel.config_error import MISSING
+from agent.kernel.validation import invalid, section, spec
+
+MAX_IMAGE_SIDE_PX = 8192
+MAX_FOCAL_PX = 100_000.0  # a 1 m lens on 10 um pixels: far past any robot camera, and 1e300 is a typo
 
 
 @section
@@ -29,8 +33,8 @@ class Mount:
 
 @section(kw_only=True)
 class CameraConfig:
-    width: int = spec(ge=16, le=8192)
-    height: int = spec(ge=16, le=8192)
+    width: int = spec(ge=16, le=MAX_IMAGE_SIDE_PX)
+    height: int = spec(ge=16, le=MAX_IMAGE_SIDE_PX)
     fps: float = spec(30.0, gt=0, le=240)
     mount: Mount = field(default_factory=Mount)
 
@@ -40,19 +44,26 @@ class PinholeCameraConfig(CameraConfig):
     """A camera whose intrinsics the config gives: fx, fy, cx, cy, or a calibration file (OpenCV / ROS
     camera_info YAML), or a horizontal field of view."""
 
-    fx: float | None = spec(None, gt=0)
-    fy: float | None = spec(None, gt=0)
-    cx: float | None = spec(None, ge=0)
-    cy: float | None = spec(None, ge=0)
+    fx: float | None = spec(None, gt=0, le=MAX_FOCAL_PX, doc="focal length along x, pixels")
+    fy: float | None = spec(None, gt=0, le=MAX_FOCAL_PX, doc="focal length along y, pixels")
+    cx: float | None = spec(None, ge=0, le=MAX_IMAGE_SIDE_PX, doc="principal point column, at most the width")
+    cy: float | None = spec(None, ge=0, le=MAX_IMAGE_SIDE_PX, doc="principal point row, at most the height")
     hfov_deg: float | None = spec(None, gt=10, lt=170)
     calibration_file: str | None = None
 
     def __post_init__(self) -> None:
-        given = [v is not None for v in (self.fx, self.fy, self.cx, self.cy)]
-        if any(given) and not all(given):
-            raise ValueError("give all of fx, fy, cx, cy, or none of them")
-        sources = [name for name, present in (("fx, fy, cx, cy", all(given)), ("calibration_file",
-                   bool(self.calibration_file)), ("hfov_deg", self.hfov_deg is not None)) if present]
-        if len(sources) != 1:
-            raise ValueError("give the camera's intrinsics one way: fx, fy, cx, cy, or calibration_file, or "
-                             "hfov_deg" + (f" (found {' and '.join(sources)})" if sources else ""))
+        pinhole = ("fx", "fy", "cx", "cy")
+        absent = [k for k in pinhole if getattr(self, k) is None]
+        if 0 < len(absent) < len(pinhole):
+            raise invalid(absent[0], MISSING, "give all of fx, fy, cx, cy, or none of them")
+        ways = [way for way, present in (("fx, fy, cx, cy", not absent),
+                                          ("calibration_file", bool(self.calibration_file)),
+                                          ("hfov_deg", self.hfov_deg is not None)) if present]
+        if len(ways) != 1:
+            found = f" (found {' and '.join(ways)})" if ways else ""
+            raise invalid(ways[-1].split(",")[0] if ways else "", MISSING, "give the camera's intrinsics one way: "
+                          f"fx, fy, cx, cy, or calibration_file, or hfov_deg{found}")
+        for key, side, size in (("cx", "width", self.width), ("cy", "height", self.height)):
+            value = getattr(self, key)
+            if value is not None and value > size:
+                raise invalid(key, value, f"the principal point lies in the image: expected at most the {side} {size}")

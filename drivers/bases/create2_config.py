@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from agent.kernel.validation import section, spec
+from agent.kernel.validation import invalid, section, spec
 from agent.kernel.wheel_base import WheelBaseConfig
 
 # iRobot Create 2 Open Interface Specification (based on the Roomba 600), packets 43/44 "Left/Right Encoder
@@ -37,5 +37,5 @@ class Create2BaseConfig(WheelBaseConfig):
     def __post_init__(self) -> None:
         top_m_s = MAX_WHEEL_SPEED_MM_S / 1000.0
         if self.max_linear_m_s > top_m_s:
-            raise ValueError(f"base.max_linear_m_s = {self.max_linear_m_s:g}: the Create 2 drives its wheels at "
-                             f"most {top_m_s:g} m/s (Drive Direct)")
+            raise invalid("max_linear_m_s", self.max_linear_m_s,
+                          f"the Create 2 drives its wheels at most {top_m_s:g} m/s (Drive Direct)")

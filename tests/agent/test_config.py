@@ -65,7 +65,7 @@ def _write_variant(tmp_path: Path, edit) -> Path:
     (lambda d: d["depth"].update(source="lidar"), "depth.source", "one of 'monocular', 'stereo', 'sim'"),
     (lambda d: d["camera"]["mount"].update(yaw_deg=400), "camera.mount.yaw_deg", "out of range"),
     (lambda d: d["executor"].update(slip_cycles=2.5), "executor.slip_cycles", "whole number"),
-    (lambda d: d.update(pois=[{"name": "A", "text": "A"}, {"name": "A", "text": "B"}]), "(top level)",
+    (lambda d: d.update(pois=[{"name": "A", "text": "A"}, {"name": "A", "text": "B"}]), "pois",
      "duplicate POI"),
 ])
 def test_bad_configs_name_file_key_value(tmp_path, edit, key, words):
