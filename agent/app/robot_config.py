@@ -19,7 +19,8 @@ from agent.app.devices import BASE_DRIVERS, CAMERA_DRIVERS
 from agent.config import DepthConfig, RobotConfig
 from agent.kernel.camera_config import PinholeCameraConfig
 from agent.kernel.config_error import MISSING, ConfigError, display_path
-from agent.kernel.validation import build, check_kind, choice_of, read_yaml, required_keys, schema_of, section
+from agent.kernel.validation import (build, check_kind, choice_of, invalid, read_yaml, required_keys, schema_of,
+                                     section)
 from agent.perception.models import DEPTH_MODEL_HINT, EMBEDDING_MODEL_HINT, NORMAL_MODEL_HINT, OCR_MODEL_HINT
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
 from mocks.sim_perception import SimDepthErrorConfig
@@ -41,10 +42,10 @@ class RobotConfigFile(RobotConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.base.driver == "create2" and self.executor.rate_hz > CREATE2_MAX_RATE_HZ:
-            raise ValueError(f"executor.rate_hz {self.executor.rate_hz:g} is faster than the Create 2 streams its "
-                             f"sensors (every 15 ms): use at most {CREATE2_MAX_RATE_HZ:g}")
+            raise invalid("executor.rate_hz", self.executor.rate_hz, "faster than the Create 2 streams its sensors "
+                          f"(every 15 ms): use at most {CREATE2_MAX_RATE_HZ:g}")
         if self.depth.source == "stereo" and self.camera.driver == "opencv":
-            raise ValueError("depth.source 'stereo' needs a stereo camera (camera.driver 'oak' or 'sim')")
+            raise invalid("depth.source", self.depth.source, "needs a stereo camera (camera.driver 'oak' or 'sim')")
 
 
 def robot_config_schema() -> dict[str, Any]:

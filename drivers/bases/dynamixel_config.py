@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from agent.kernel.validation import section, spec
+from agent.kernel.validation import invalid, section, spec
 from drivers.bases.dynamixel_table import BAUD_RATE_CODES, BUS_WATCHDOG_MAX, BUS_WATCHDOG_UNIT_MS, MAX_ID, MODELS
 from agent.kernel.wheel_base import WheelBaseConfig
 
@@ -36,7 +36,7 @@ class DynamixelBaseConfig(WheelBaseConfig):
 
     def __post_init__(self) -> None:
         if self.left_id == self.right_id:
-            raise ValueError(f"base.left_id and base.right_id must differ (both are {self.left_id})")
+            raise invalid("right_id", self.right_id, "must differ from base.left_id (one servo per wheel)")
         if self.watchdog_ms % BUS_WATCHDOG_UNIT_MS:
-            raise ValueError(f"base.watchdog_ms = {self.watchdog_ms}: the bus watchdog counts in "
-                             f"{BUS_WATCHDOG_UNIT_MS} ms units; use a multiple of {BUS_WATCHDOG_UNIT_MS}")
+            raise invalid("watchdog_ms", self.watchdog_ms, f"the bus watchdog counts in {BUS_WATCHDOG_UNIT_MS} ms "
+                                                          f"units; use a multiple of {BUS_WATCHDOG_UNIT_MS}")

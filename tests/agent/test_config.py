@@ -85,9 +85,9 @@ def test_bad_configs_name_file_key_value(tmp_path, edit, key, words):
     ("create2_oak", lambda b: b.update(max_linear_m_s=0.7), "base", "at most 0.5 m/s"),
     ("turtlebot3_burger", lambda b: b.update(baud=1_000_001), "base.baud", "did you mean '1000000'"),
     ("turtlebot3_burger", lambda b: b.update(ticks_per_rev=1000), "base.ticks_per_rev", "not a key of the dyn"),
-    ("turtlebot3_burger", lambda b: b.update(watchdog_ms=110), "base", "multiple of 20"),
+    ("turtlebot3_burger", lambda b: b.update(watchdog_ms=110), "base.watchdog_ms", "multiple of 20"),
     ("turtlebot3_burger", lambda b: b.update(watchdog_ms=0), "base.watchdog_ms", "out of range"),
-    ("turtlebot3_burger", lambda b: b.update(right_id=1), "base", "must differ"),
+    ("turtlebot3_burger", lambda b: b.update(right_id=1), "base.right_id", "must differ"),
     ("turtlebot3_burger", lambda b: b.pop("port"), "base.port", "missing key"),
     ("turtlebot3_burger", lambda b: b.update(model="XL320"), "base.model", "one of 'XL430-W250'"),
 ])
@@ -148,6 +148,20 @@ def test_a_create2_config_with_a_dynamixel_key_names_the_key(tmp_path):
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
     assert f"{path}: base.watchdog_ms = 100: not a key of the create2 driver" in res.stderr
+
+
+@pytest.mark.parametrize("robot, edit, key, words", [
+    ("create2_oak", lambda d: d["executor"].update(rate_hz=100), "executor.rate_hz", "at most 66"),
+    ("turtlebot3_burger", lambda d: d.update(depth={"source": "stereo"}), "depth.source", "needs a stereo camera"),
+])
+def test_checks_across_sections_name_their_key(tmp_path, robot, edit, key, words):
+    data = yaml.safe_load((ROBOT_CONFIG_DIR / f"{robot}.yaml").read_text())
+    edit(data)
+    path = tmp_path / f"{robot}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as info:
+        load_robot_config(path)
+    assert f"{path}: {key} = " in str(info.value) and words in str(info.value), str(info.value)
 
 
 def test_a_file_with_four_mistakes_reports_all_four(tmp_path):
