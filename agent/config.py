@@ -52,6 +52,10 @@ class MonocularDepthConfig:
 class DepthConfig:
     source: DepthSource = "sim"
     monocular: MonocularDepthConfig = field(default_factory=MonocularDepthConfig)
+    # A network (or stereo) that cannot measure a sign - no valid depth on it, no facade beside it - or measures it
+    # doubtfully leaves it to geometry: the vanishing lines, the board height, the ground line.
+    fallback: Literal["none", "geometric"] = "none"
+    fallback_below: float = spec(0.3, ge=0, le=1, doc="a measurement less confident than this falls back too")
 
 
 @section

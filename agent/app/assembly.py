@@ -111,5 +111,11 @@ def make_perception(cfg: RobotConfig, *, simulated: bool, seed: int = 0):
         p = replace(p, model_dir=str(cfg.resolve(p.model_dir)))
     models = {name: cfg.resolve(path) for name, path in
               (("det", p.det_model), ("rec", p.rec_model), ("embedding", p.embedding_model)) if path}
+    fallback = None
+    if cfg.depth.fallback == "geometric" and cfg.depth.source != "geometric":
+        from agent.perception.geometric import GeometricDepth
+
+        fallback = GeometricDepth(cfg.camera.mount.z_m)
     return Perception(p, cfg.agent.accept_score, depth=make_depth_estimator(cfg, simulated=simulated, seed=seed),
-                      normals=make_normal_estimator(cfg, simulated=simulated, seed=seed), models=models)
+                      normals=make_normal_estimator(cfg, simulated=simulated, seed=seed), models=models,
+                      fallback=fallback, fallback_below=cfg.depth.fallback_below)

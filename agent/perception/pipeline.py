@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping
 
@@ -59,9 +59,12 @@ class Perception:
 
     def __init__(self, perception_cfg: PerceptionConfig, accept_score: float = 0.5, *,
                  depth: DepthEstimator | SignGeometrySource,
-                 normals: NormalEstimator | None = None, models: Mapping[str, str | Path] | None = None) -> None:
+                 normals: NormalEstimator | None = None, models: Mapping[str, str | Path] | None = None,
+                 fallback: SignGeometrySource | None = None, fallback_below: float = 0.0) -> None:
         """`models` may give the model paths by name ("det", "rec", "embedding"); otherwise they come from the
-        config (det_model, rec_model, embedding_model) or, for the OCR models, the verified model folder."""
+        config (det_model, rec_model, embedding_model) or, for the OCR models, the verified model folder.
+        `fallback` measures the sign by geometry where the depth source cannot (no valid depth on it, no facade
+        beside it) or measures it with a confidence under `fallback_below` and geometry does better."""
         cfg = perception_cfg
         paths = dict(models or {})
         for name, configured in (("det", cfg.det_model), ("rec", cfg.rec_model)):
@@ -77,6 +80,7 @@ class Perception:
         self.accept_score = accept_score
         self.depth = depth
         self.normals = normals
+        self.fallback, self.fallback_below = fallback, fallback_below
         self.detector = TextDetector(onnx_session(paths["det"], "text detection model"), cfg.detection_threshold,
                                      cfg.box_threshold, cfg.min_text_height_px, cfg.multiscale)
         self.recognizer = TextRecognizer(onnx_session(paths["rec"], "text recognition model"))
@@ -128,13 +132,36 @@ class Perception:
 
     def _measure(self, frame: Frame, image: np.ndarray, match: PoiMatch, poi: PoiSpec, clock: "_Stopwatch"
                  ) -> Measurement:
+        if self.fallback is None:
+            return self._measure_with(self.depth, frame, image, match, poi, clock)
+        try:
+            first = self._measure_with(self.depth, frame, image, match, poi, clock)
+        except MeasureError as exc:
+            first, why = None, str(exc)
+        else:
+            if first.confidence >= self.fallback_below:
+                return first
+            why = f"confidence {first.confidence:.2f} < {self.fallback_below:.2f}"
+        try:
+            second = self._measure_with(self.fallback, frame, image, match, poi, clock)
+        except MeasureError as exc:
+            if first is None:
+                raise MeasureError(f"{why}; by geometry: {exc}") from None
+            return first
+        if first is not None and first.confidence >= second.confidence:
+            return first
+        return replace(second, details={**second.details, "fell_back_from": f"{self.depth.name}: {why}"})
+
+    def _measure_with(self, source: DepthEstimator | SignGeometrySource, frame: Frame, image: np.ndarray,
+                      match: PoiMatch, poi: PoiSpec, clock: "_Stopwatch") -> Measurement:
         with clock("depth"):
-            depth, geometry = None, None
-            if isinstance(self.depth, SignGeometrySource):  # measures the sign itself, in "measure"
-                geometry = functools.partial(self.depth.sign_geometry, frame, board_height_m=poi.sign_height_m)
+            depth, geometry, normals = None, None, None
+            if isinstance(source, SignGeometrySource):  # measures the sign itself, in "measure"
+                geometry = functools.partial(source.sign_geometry, frame, board_height_m=poi.sign_height_m)
             else:
-                depth = self.depth.depth(frame)
-            normals = self.normals.normals(frame) if self.normals is not None else None
+                depth = source.depth(frame)
+            if self.normals is not None and source is self.depth:  # geometry has its own normal
+                normals = self.normals.normals(frame)
         with clock("measure"):
             return measure_poi(image, depth, frame.intrinsics, match.box.quad, normals, self.matcher.sign_to_text(poi),
                                geometry)

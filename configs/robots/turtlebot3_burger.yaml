@@ -20,6 +20,7 @@ depth:
   #   model: models/depth.onnx  # relative to this file
   #   output: normalized
   #   scale_m: 19.2
+  # fallback: geometric         # a sign the network cannot measure (or measures doubtfully) is left to geometry
 base:
   driver: dynamixel
   port: /dev/ttyACM0
