@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 from agent.kernel.interfaces import Frame
-from agent.kernel.validation import section, spec
+from mocks.sim_perception_config import SimDepthErrorConfig
 
 # Share of the normal error variance that is one offset per image (the rest varies smoothly across the image).
 NORMAL_IMAGE_VARIANCE_SHARE = 0.5
@@ -49,17 +49,6 @@ NORMAL_IMAGE_VARIANCE_SHARE = 0.5
 FIELD_SAMPLES_PER_CORRELATION = 8
 # A unit normal from the renderer has length 1; anything farther off than this is "no normal here".
 UNIT_TOLERANCE = 1e-3
-
-
-@section
-class SimDepthErrorConfig:
-    """The robot config's `depth.sim_error` section: the error model above, for the simulated depth and normals."""
-
-    scale_sigma: float = spec(0.15, ge=0, le=1, doc="per-image multiplicative depth scale error, one sigma")
-    spatial_sigma: float = spec(0.10, ge=0, le=1, doc="smooth spatial relative depth error, one sigma")
-    spatial_scale_px: float = spec(80.0, gt=0, le=8192, doc="correlation length of the spatial error, pixels")
-    normal_sigma_deg: float = spec(15.0, ge=0, le=90, doc="angular error of the simulated normal network")
-
 
 
 def smooth_gaussian_field(rng: np.random.Generator, height: int, width: int, correlation_px: float,

@@ -21,9 +21,9 @@ from agent.kernel.camera_config import PinholeCameraConfig
 from agent.kernel.config_error import MISSING, ConfigError, display_path
 from agent.kernel.validation import (build, check_kind, choice_of, invalid, read_yaml, required_keys, schema_of,
                                      section)
-from agent.perception.models import DEPTH_MODEL_HINT, EMBEDDING_MODEL_HINT, NORMAL_MODEL_HINT, OCR_MODEL_HINT
+from agent.perception.model_hints import DEPTH_MODEL_HINT, EMBEDDING_MODEL_HINT, NORMAL_MODEL_HINT, OCR_MODEL_HINT
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
-from mocks.sim_perception import SimDepthErrorConfig
+from mocks.sim_perception_config import SimDepthErrorConfig
 from mocks.world import World
 
 

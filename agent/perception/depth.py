@@ -20,7 +20,8 @@ import cv2
 import numpy as np
 
 from agent.config import MonocularDepthConfig
-from agent.perception.models import DEPTH_MODEL_HINT, NORMAL_MODEL_HINT, ModelError, onnx_session
+from agent.perception.model_hints import DEPTH_MODEL_HINT, NORMAL_MODEL_HINT
+from agent.perception.models import ModelError, onnx_session
 from agent.kernel.interfaces import Frame
 
 UNIT_INPUT = ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5))  # mean, std: [0, 1] -> [-1, 1]

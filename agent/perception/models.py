@@ -23,6 +23,8 @@ from typing import Callable
 import cv2
 import onnxruntime as ort
 
+from agent.perception.model_hints import OCR_MODEL_HINT
+
 WHEEL_NAME = "rapidocr-onnxruntime"
 WHEEL_VERSION = "1.4.4"
 WHEEL_FILE = "rapidocr_onnxruntime-1.4.4-py3-none-any.whl"
@@ -48,13 +50,6 @@ MODEL_FILES: dict[str, ModelFile] = {
 }
 
 FETCH_HINT = "run `gope models fetch`"
-# What to do about a model file that is missing or unusable, by model: only the OCR models are fetchable, and
-# their cache is verified before use, so an OCR model that is missing is one a config key points at.
-OCR_MODEL_HINT = "fix the path, or remove the key to use the OCR models `gope models fetch` caches"
-NOT_FETCHABLE = "not fetchable — supply your own ONNX model"
-DEPTH_MODEL_HINT = f"{NOT_FETCHABLE} or set depth.source: geometric"
-NORMAL_MODEL_HINT = f"{NOT_FETCHABLE} or set perception.normal_source: fit"
-EMBEDDING_MODEL_HINT = f"{NOT_FETCHABLE} or remove perception.embedding_model"
 # Two cores: one session per model, two threads each, run one after another. $GOPE_THREADS lowers it where
 # several processes share the cores (parallel test workers, the benchmark's).
 SESSION_THREADS = int(os.environ.get("GOPE_THREADS") or 2)

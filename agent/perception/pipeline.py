@@ -20,7 +20,8 @@ from agent.config import PerceptionConfig
 from agent.geometry import PoiObservation
 from agent.perception.matching import EmbeddingModel, PoiMatch, PoiMatcher, PoiSpec
 from agent.perception.measure import MeasureError, Measurement, measure_poi, poi_depth, sign_image
-from agent.perception.models import EMBEDDING_MODEL_HINT, ensure_models, onnx_session
+from agent.perception.model_hints import EMBEDDING_MODEL_HINT
+from agent.perception.models import ensure_models, onnx_session
 from agent.perception.sources import DepthEstimator, NormalEstimator, SignGeometrySource
 from agent.perception.text_detection import TextBox, TextDetector
 from agent.perception.text_recognition import TextRecognizer

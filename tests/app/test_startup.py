@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -26,5 +27,16 @@ def test_help_and_plan_import_nothing_heavy(argv):
              "        pass\n"
              f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))\n")
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout.splitlines()[-1]) == []
+
+
+def test_config_check_reads_a_config_without_opencv_or_onnxruntime():
+    probe = ("import json, sys\n"
+             "from agent.app.cli import main\n"
+             "main(['config', 'check', 'configs/robots/turtlebot3_burger.yaml'])\n"
+             "print(json.dumps(sorted(m for m in ('cv2', 'onnxruntime', 'mcap') if m in sys.modules)))\n")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60,
+                          cwd=Path(__file__).resolve().parents[2])
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout.splitlines()[-1]) == []

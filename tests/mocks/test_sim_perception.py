@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from agent.kernel.interfaces import Frame, Intrinsics
-from mocks.sim_perception import SimDepthErrorConfig, SimMonocularDepth, SimNormalNet, smooth_gaussian_field
+from mocks.sim_perception import SimMonocularDepth, SimNormalNet, smooth_gaussian_field
+from mocks.sim_perception_config import SimDepthErrorConfig
 
 H, W = 120, 160
 INTR = Intrinsics.from_fov(W, H, math.radians(70))
