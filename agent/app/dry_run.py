@@ -33,7 +33,7 @@ from agent.kernel.clock import Clock, RealClock, SimClock
 from agent.kernel.config_error import ConfigError
 from agent.config import RobotConfig
 from agent.app.robot_config import ROBOT_CONFIG_DIR, load_robot_config
-from agent.app.sim_starts import default_start, start_in_view, view_pois
+from agent.app.sim_starts import default_start_in_view, start_in_view, view_pois
 from agent.app.devices import BASE_DRIVERS
 from agent.executor import Executor
 from agent.kernel.poses import compose, wrap_angle
@@ -316,7 +316,7 @@ def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tupl
         raise ConfigError("--start", "", [round(v, 3) for v in start_pose], "outside the world's walkable area")
     sim = SimSetup.build(cfg, world, board_heights=board_heights)
     if start_pose is None:
-        start_pose = default_start(world, seed) if poi is None else start_in_view(sim, poi, seed)
+        start_pose = default_start_in_view(sim, seed) if poi is None else start_in_view(sim, poi, seed)
     run_dir = out_dir / f"dry-run-{time.strftime('%Y%m%d-%H%M%S')}-seed{seed}"
     run_dir.mkdir(parents=True, exist_ok=True)
     if echo and BASE_DRIVERS[cfg.base.driver].emulate is not None:

@@ -3,7 +3,8 @@
 A POI is *in view* from a start pose when some of the sign is visible in the first camera frame and a detected text
 box overlaps it: the benchmark's test set is the start/POI pairs that qualify so, and a dry-run naming a POI but no
 start begins from a seeded pose of the world's start grid where that POI is in view (from anywhere else SEARCH may
-well turn a full circle without it, which shows nothing of the method). `sim` is a dry-run's `SimSetup` (the
+well turn a full circle without it, which shows nothing of the method). Naming neither, it begins where the POI
+nearest to the start, the one LOST picks, is in view. `sim` is a dry-run's `SimSetup` (the
 street's renderer, the robot config and its perception).
 """
 
@@ -12,7 +13,7 @@ from __future__ import annotations
 import math
 import numpy as np
 
-from agent.kernel.config_error import ConfigError
+from agent.kernel.config_error import MISSING, ConfigError
 from agent.kernel.poses import wrap_angle
 from mocks.mock_camera import camera_world_pose
 from mocks.world import World
@@ -47,13 +48,20 @@ def view_pois(sim, start: tuple[float, float, float]) -> dict[str, float]:
             if s.is_poi and s.visible_fraction > 0 and any(boxes_overlap(r, s.box) for r in rects)}
 
 
-def _facing_candidates(sim, poi: str) -> list[tuple[float, float, float]]:
+def _nearest_poi(world: World, x: float, y: float) -> str:
+    return min(world.pois(), key=lambda s: math.hypot(s.x_m - x, s.y_m - y)).name
+
+
+def _facing_candidates(sim, poi: str, nearest_only: bool = False) -> list[tuple[float, float, float]]:
     """Start-grid poses whose camera has the sign inside its field of view, in range and facing it (geometry
-    only: occluders and legibility are left to the render)."""
+    only: occluders and legibility are left to the render); with `nearest_only`, only nodes this POI is the
+    nearest POI to."""
     sign = sim.world.sign(poi)
     half_fov = sim.intrinsics.horizontal_fov_rad / 2.0
     out = []
     for x, y in sim.world.start_nodes():
+        if nearest_only and _nearest_poi(sim.world, x, y) != poi:
+            continue
         for yaw in sim.world.start_headings_rad():
             cx, cy, _, cyaw = camera_world_pose(x, y, yaw, sim.cfg.camera.mount)
             dx, dy = sign.x_m - cx, sign.y_m - cy
@@ -67,12 +75,26 @@ def _facing_candidates(sim, poi: str) -> list[tuple[float, float, float]]:
     return out
 
 
-def start_in_view(sim, poi: str, seed: int) -> tuple[float, float, float]:
-    """A seeded start-grid pose from which `poi` is in view, the whole sign visible."""
-    candidates = _facing_candidates(sim, poi)
+def start_in_view(sim, poi: str, seed: int, nearest_only: bool = False) -> tuple[float, float, float]:
+    """A seeded start-grid pose from which `poi` is in view, the whole sign visible (with `nearest_only`, from a
+    node it is the nearest POI to)."""
+    candidates = _facing_candidates(sim, poi, nearest_only)
     order = np.random.default_rng(seed).permutation(len(candidates))
     for i in order[:RENDERED_TRIES]:
         if view_pois(sim, candidates[i]).get(poi, 0.0) >= MIN_VISIBLE_FRACTION:
             return candidates[i]
     raise ConfigError("--poi", "", poi, f"not in view from {min(len(candidates), RENDERED_TRIES)} seeded poses of "
                                         "the world's start grid that face it: give --start=X,Y,YAW_DEG")
+
+
+def default_start_in_view(sim, seed: int) -> tuple[float, float, float]:
+    """A dry-run's start when it names neither a start nor a POI: a seeded start-grid pose from which the POI
+    nearest to it is in view (LOST picks the nearest POI to the pose belief, which errs by ~2 m)."""
+    names = [s.name for s in sim.world.pois()]
+    for i in np.random.default_rng(seed).permutation(len(names)):
+        try:
+            return start_in_view(sim, names[i], seed, nearest_only=True)
+        except ConfigError:
+            continue
+    raise ConfigError("--start", "", MISSING, "no pose of the world's start grid sees the POI nearest to it: give "
+                                              "--start=X,Y,YAW_DEG")

@@ -41,3 +41,13 @@ def test_a_poi_no_start_sees_is_one_clear_error(sim, monkeypatch):
     with pytest.raises(ConfigError) as err:
         start_in_view(sim, "CU", seed=0)
     assert "--start=X,Y,YAW_DEG" in str(err.value) and "CU" in str(err.value)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_default_start_sees_the_poi_nearest_to_it(sim, seed):
+    from agent.app.sim_starts import default_start_in_view
+
+    start = default_start_in_view(sim, seed)
+    nearest = min(sim.world.pois(), key=lambda s: math.hypot(s.x_m - start[0], s.y_m - start[1]))
+    render = sim.renderer.render(*camera_world_pose(*start, sim.cfg.camera.mount), noise=False)
+    assert next(s for s in render.signs if s.name == nearest.name).visible_fraction >= 0.9
