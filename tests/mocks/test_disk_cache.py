@@ -52,3 +52,21 @@ def test_a_scene_read_from_disk_renders_exactly_as_a_generated_one(tmp_path, mon
     b = from_disk.render(node[0], node[1], 1.2, 0.3, noise=False)
     assert np.array_equal(a.color, b.color) and np.array_equal(a.depth_m, b.depth_m, equal_nan=True)
     rd._prepare.cache_clear()
+
+
+def test_a_kind_keeps_its_most_recently_used_files_under_its_size_cap(tmp_path, monkeypatch):
+    import os
+
+    from mocks import disk_cache
+
+    monkeypatch.setenv("GOPE_CACHE_DIR", str(tmp_path))
+    block = {"a": np.zeros(1000, np.uint8)}
+    paths = [disk_cache.cache_path("scenes", i, code=()) for i in range(4)]
+    for i, path in enumerate(paths[:3]):
+        disk_cache.store_arrays(path, block)
+        os.utime(path, (1000 + i, 1000 + i))  # stored one after another
+    monkeypatch.setattr(disk_cache, "MAX_KIND_BYTES", 3 * paths[0].stat().st_size)
+    assert disk_cache.load_arrays(paths[0]) is not None  # used again: now the most recent
+    disk_cache.store_arrays(paths[3], block)
+    left = sorted(p.name for p in cache_dir("scenes").glob("*.npz"))
+    assert left == sorted(p.name for p in (paths[0], paths[2], paths[3]))  # the least recently used went
