@@ -95,7 +95,8 @@ class AgentContext:
     approaches: int = 0
     thorough: bool = False  # every observation detects at every scale over the whole frame
     line_of_sight_driven: bool = False  # once per run, for a doubtful normal
-    measuring_legs: int = 0  # once per run, for a scale from the ground line only
+    scale_leg_decided: bool = False  # once per run, for a scale from the ground line only: a leg, or none needed
+    measuring_legs: int = 0  # driven
     sign_size: float | None = None  # z-depth x height ratio of the target, from the measuring leg (scale-free)
     normal_change_rad: float | None = None  # how far the facade normal moved over the last centring turn
     lost_after_centring: int = 0
@@ -383,7 +384,7 @@ class Agent:
         obs = ctx.sighting.observation
         if obs is None:
             return self._failed(f"{ctx.target} could not be measured: {ctx.sighting.reason}")
-        if ctx.sighting.scale_cue == GROUND_ONLY and ctx.measuring_legs == 0:
+        if ctx.sighting.scale_cue == GROUND_ONLY and not ctx.scale_leg_decided:
             leg = self._measuring_leg_m(obs)
             if leg is not None:
                 return self._measuring_leg(obs, leg)
@@ -413,8 +414,8 @@ class Agent:
         ctx = self.ctx
         room = obs.z_depth * (1.0 - obs.height_ratio / ctx.cfg.planner.optimal_ratio)
         leg = min(ctx.cfg.agent.parallax_leg_m, room, ctx.cfg.executor.max_drive_m or math.inf)
+        ctx.scale_leg_decided = True
         if leg < MIN_MEASURING_LEG_M:
-            ctx.measuring_legs += 1
             ctx.log.event("measuring_leg_skipped", "  scale from the ground line only, but the sign is about at "
                           "its viewpoint's distance: no measuring leg", room_m=room)
             return None

@@ -212,7 +212,7 @@ def _score(sim: SimSetup, ctx: AgentContext, base, start, seed: int, wall_s: flo
         wall_time_s=round(wall_s, 3), base=cfg.base.driver, executor_loop=ctx.executor.loop_stats.as_dict(),
         perception_ms=[sum(e["timings_ms"].values()) for e in ctx.log.events
                        if e["event"] == "observation" and e.get("timings_ms")],
-        collision=_collision(sim, base))
+        collision=_collision(sim, base), measuring_legs=ctx.measuring_legs)
     if ctx.target in sim.pois:
         ox, oy, oyaw = sim.optimal_camera_pose(ctx.target)
         result.optimal_viewpoint = pose_dict((ox, oy, oyaw))

@@ -45,6 +45,7 @@ class EpisodeResult:
     executor_loop: dict[str, Any] | None = None
     perception_ms: list[float] = field(default_factory=list)
     collision: dict[str, Any] | None = None  # where the true path first ran into an obstacle
+    measuring_legs: int = 0  # drives toward the sign to measure a ground-only scale (PLAN's measuring leg)
     fault: dict[str, Any] | None = None  # the injected fault's report (`--fault`)
     run_dir: str | None = None
     recording: dict[str, Any] | None = None  # run.mcap: bytes, messages dropped, size cap reached

@@ -72,6 +72,7 @@ def test_a_ground_only_scale_is_measured_over_a_leg_and_the_run_reaches_the_view
     assert abs(measured["z_m"] - truth) <= 3 * measured["sigma_m"] + 0.05, (measured["z_m"], truth)
     assert result.outcome == "done", result.reason
     assert result.position_error_m < 0.5 and result.heading_error_deg < 5
+    assert result.measuring_legs == 1
 
 
 def test_a_sign_that_never_grows_fails_with_that_reason_and_is_not_driven_past(sim, tmp_path):
@@ -92,6 +93,7 @@ def test_a_sign_with_its_board_height_needs_no_leg(tmp_path):
     result = run_episode(with_height, poi="CU", start=FACING_CU, seed=0, run_dir=tmp_path, record=False)
     assert "measuring_leg" not in [e["event"] for e in _events(tmp_path)]
     assert result.outcome == "done", result.reason
+    assert result.measuring_legs == 0
 
 
 def test_a_run_with_a_measuring_leg_replays_its_observations_and_plans(tmp_path):

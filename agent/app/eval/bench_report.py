@@ -100,6 +100,7 @@ def summarise(results: Sequence[Result], pois: Sequence[str]) -> dict[str, Any]:
         median_heading_error_deg=median(r.get("heading_error_deg") for r in results),
         median_relocalisation_error_m=median(r.get("relocalisation_error_m") for r in results),
         outcomes=dict(Counter(r["outcome"] for r in results)),
+        measuring_legs=sum(r.get("measuring_legs", 0) for r in results),
         collisions=collisions(results),
         failure_reasons=failure_reasons(results),
         per_poi=per_poi,
@@ -264,14 +265,16 @@ def markdown(report: dict[str, Any]) -> str:
               "robot as a disc of half its wheel separation). The mock base has no collisions, so such a pair "
               "still ends where the drive took it; on a robot it would have hit something.", "",
               _row(["variant", "median position error (m)", "median heading error (°)",
-                    "median relocalisation error (m)", "outcomes", "drove into an obstacle (of them reached)"]),
-              _row(["---"] * 6)]
+                    "median relocalisation error (m)", "outcomes", "drove into an obstacle (of them reached)",
+                    "measuring legs driven"]),
+              _row(["---"] * 7)]
     for key, s in variants.items():
         outcomes = ", ".join(f"{k} {n}" for k, n in sorted(s["outcomes"].items()))
         hits = s.get("collisions")
         lines.append(_row([key, _num(s["median_position_error_m"]), _num(s["median_heading_error_deg"], 1),
                            _num(s["median_relocalisation_error_m"]), outcomes,
-                           f"{hits['pairs']} ({hits['reached_paper']})" if hits else "not checked"]))
+                           f"{hits['pairs']} ({hits['reached_paper']})" if hits else "not checked",
+                           str(s.get("measuring_legs", 0))]))
     estimate = (f" At this run's CPU time per pair ({sp['cpu_s_per_pair']:.1f} s for all variants), the full test "
                 f"set of {report['test_set_pairs']} pairs would take about {sp['estimated_full_run_s'] / 60:.0f} min "
                 f"with {report['workers']} worker(s) on free cores." if sp.get("estimated_full_run_s") else "")
