@@ -22,7 +22,8 @@ START_FRAME_INDEX = 0  # the noise of the view the test set is decided on
 FACING_LIMIT_RAD = math.radians(70.0)  # a sign seen more obliquely than this is rarely read at the start
 MAX_START_RANGE_M = 15.0  # farther, trees and vans hide most signs from the grid
 MIN_VISIBLE_FRACTION = 0.9  # a default start shows the whole sign, not a sliver at the image edge
-RENDERED_TRIES = 8  # candidate starts rendered before giving up (each costs a render and a detection)
+MIN_SIGN_HEIGHT_PX = 20  # and tall enough that its text (about half the board) reads from the start
+RENDERED_TRIES = 8  # candidate starts rendered before giving up
 
 
 def default_start(world: World, seed: int) -> tuple[float, float, float]:
@@ -75,13 +76,23 @@ def _facing_candidates(sim, poi: str, nearest_only: bool = False) -> list[tuple[
     return out
 
 
+def _whole_and_legible(sim, start: tuple[float, float, float], poi: str) -> bool:
+    """The renderer's account (no detection: a render costs a fifth of a detection): the whole sign in the first
+    frame and tall enough to read."""
+    render = sim.renderer.render(*camera_world_pose(*start, sim.cfg.camera.mount), noise=False,
+                                 frame_index=START_FRAME_INDEX)
+    view = next((s for s in render.signs if s.name == poi), None)
+    return (view is not None and view.visible_fraction >= MIN_VISIBLE_FRACTION
+            and view.box[3] - view.box[1] >= MIN_SIGN_HEIGHT_PX)
+
+
 def start_in_view(sim, poi: str, seed: int, nearest_only: bool = False) -> tuple[float, float, float]:
     """A seeded start-grid pose from which `poi` is in view, the whole sign visible (with `nearest_only`, from a
     node it is the nearest POI to)."""
     candidates = _facing_candidates(sim, poi, nearest_only)
     order = np.random.default_rng(seed).permutation(len(candidates))
     for i in order[:RENDERED_TRIES]:
-        if view_pois(sim, candidates[i]).get(poi, 0.0) >= MIN_VISIBLE_FRACTION:
+        if _whole_and_legible(sim, candidates[i], poi):
             return candidates[i]
     raise ConfigError("--poi", "", poi, f"not in view from {min(len(candidates), RENDERED_TRIES)} seeded poses of "
                                         "the world's start grid that face it: give --start=X,Y,YAW_DEG")
