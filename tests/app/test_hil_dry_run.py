@@ -43,11 +43,12 @@ def _one_clean_stderr_line(res: subprocess.CompletedProcess) -> str:
     return lines[0]
 
 
-# The whole agent in real time takes ~30 s a base: the Create 2's full run is in the slow set, its real-time drive
-# and hazard stop in the default one (the bump fault below).
+# The whole agent in real time takes 15-30 s a base: the Create 2's full run is in the slow set, its real-time drive
+# and hazard stop in the default one (the bump fault below). From the fault matrix's start: a short episode.
 @pytest.mark.parametrize("base", ["dynamixel", pytest.param("create2", marks=pytest.mark.slow)])
-def test_hil_dry_run_reaches_done_from_the_default_start(tmp_path, base):
-    res = _gope("dry-run", "--base", base, "--json", "--out", str(tmp_path), cwd=tmp_path)
+def test_hil_dry_run_reaches_done_in_real_time(tmp_path, base):
+    res = _gope("dry-run", "--base", base, "--start=47.6,2.5,95", "--poi", "Lotte Tour", "--json", "--out",
+                str(tmp_path), cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert res.stderr == ""
     out = json.loads(res.stdout)
