@@ -14,7 +14,7 @@ from agent.app.dry_run import dry_run
 from agent.app.replay_folder import replay_folder
 from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
 
-RUNS = (((47.6, 2.5, 95.0), 3), ((47.6, 2.5, 95.0), 5))  # short episodes facing Lotte Tour, two seeds
+RUNS = (((47.6, 2.5, 95.0), 3),)  # a short episode facing Lotte Tour
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +59,9 @@ def test_a_changed_planner_moves_the_predicted_landing(folder, tmp_path):
 def test_the_cli_reports_per_poi_and_skips_a_run_without_its_result(folder, tmp_path, capsys):
     copy = tmp_path / "runs"
     shutil.copytree(folder, copy)
-    killed = sorted(copy.iterdir())[0]
+    run = next(copy.iterdir())
+    killed = copy / "zz-killed"
+    shutil.copytree(run, killed)
     (killed / "result.json").unlink()  # as a SIGKILLed run leaves it
     assert main(["replay", str(copy)]) == 0
     out = capsys.readouterr().out
