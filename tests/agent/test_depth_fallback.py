@@ -10,9 +10,7 @@ import dataclasses
 import math
 from pathlib import Path
 
-import onnx
 import pytest
-from onnx import TensorProto, helper
 
 from agent.app.assembly import camera_intrinsics, make_perception
 from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, load_robot_config
@@ -23,28 +21,17 @@ from mocks.mock_camera import camera_world_pose
 from mocks.renderer import Renderer
 from mocks.sign_templates import sign_templates
 from mocks.world import load_world
+from tests.onnx_models import constant_depth_model
 
 TINY_WORLD = Path(__file__).resolve().parent.parent / "fixtures" / "tiny_street.yaml"
 START = (2.0, 1.0, math.radians(60))
-
-
-def _no_depth_model(path: Path) -> None:
-    """Metric output 0 everywhere: the depth reader keeps no pixel (a network that sees nothing it can range)."""
-    weights = helper.make_tensor("w", TensorProto.FLOAT, [1, 3, 1, 1], [0.0, 0.0, 0.0])
-    bias = helper.make_tensor("b", TensorProto.FLOAT, [1], [0.0])
-    node = helper.make_node("Conv", ["image", "w", "b"], ["depth"])
-    graph = helper.make_graph([node], "no_depth",
-                              [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, 256, 256])],
-                              [helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, 1, 256, 256])],
-                              initializer=[weights, bias])
-    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), str(path))
 
 
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
     root = tmp_path_factory.mktemp("fallback")
     model = root / "no_depth.onnx"
-    _no_depth_model(model)
+    constant_depth_model(model, 0.0)  # metric output 0: the depth reader keeps no pixel
     sim_cfg = load_robot_config(DEFAULT_ROBOT_CONFIG)
     world, intr = load_world(TINY_WORLD), camera_intrinsics(sim_cfg)
     renderer = Renderer(world, intr)

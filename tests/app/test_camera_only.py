@@ -17,7 +17,7 @@ from agent.app.robot_config import ROBOT_CONFIG_DIR, check_robot_config, load_ro
 from agent.kernel.config_error import ConfigError
 from agent.perception.depth import OnnxMonocularDepth, OnnxNormals
 from agent.perception.models import ModelError, ensure_models
-from tests.app.test_real_run import _constant_depth_model
+from tests.onnx_models import constant_depth_model
 
 TURTLEBOT = ROBOT_CONFIG_DIR / "turtlebot3_burger.yaml"
 
@@ -57,7 +57,7 @@ def test_a_missing_monocular_model_is_refused_naming_key_path_and_fix(tmp_path):
     assert "not fetchable" in line and "depth.source: geometric" in line
 
     (tmp_path / "models").mkdir()
-    _constant_depth_model(tmp_path / "models" / "depth.onnx", 0.3)
+    constant_depth_model(tmp_path / "models" / "depth.onnx", 0.3)
     res = _gope("config", "check", str(path), cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     assert "depth monocular" in res.stdout

@@ -11,10 +11,8 @@ import sys
 from pathlib import Path
 
 import cv2
-import onnx
 import pytest
 import yaml
-from onnx import TensorProto, helper
 
 from agent.app.assembly import camera_intrinsics
 from agent.app.replay import replay
@@ -23,22 +21,11 @@ from mocks.mock_camera import camera_world_pose
 from mocks.renderer import Renderer
 from mocks.sign_templates import sign_templates
 from mocks.world import load_world
+from tests.onnx_models import constant_depth_model
 
 TINY_WORLD = Path(__file__).resolve().parent.parent / "fixtures" / "tiny_street.yaml"
 START = (2.0, 1.0, math.radians(60))
 DEPTH_OUT = 0.3  # the model says "0.3 of M" everywhere: 5.76 m with the paper's M = 19.2
-
-
-def _constant_depth_model(path: Path, value: float) -> None:
-    """A 1x1 convolution with zero weights and bias `value`: N x 3 x H x W in, N x 1 x H x W of `value` out."""
-    weights = helper.make_tensor("w", TensorProto.FLOAT, [1, 3, 1, 1], [0.0, 0.0, 0.0])
-    bias = helper.make_tensor("b", TensorProto.FLOAT, [1], [value])
-    node = helper.make_node("Conv", ["image", "w", "b"], ["depth"])
-    graph = helper.make_graph([node], "constant_depth",
-                              [helper.make_tensor_value_info("image", TensorProto.FLOAT, [1, 3, 256, 256])],
-                              [helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, 1, 256, 256])],
-                              initializer=[weights, bias])
-    onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)]), str(path))
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +41,7 @@ def robot(tmp_path_factory) -> tuple[Path, float]:
     cv2.imwrite(str(root / "frames" / "img_000.png"), render.color)
     for i, t in enumerate(sign_templates(world, renderer, "CU")):
         cv2.imwrite(str(root / f"cu_{i}.png"), t)
-    _constant_depth_model(root / "depth.onnx", DEPTH_OUT)
+    constant_depth_model(root / "depth.onnx", DEPTH_OUT)
     view = render.sign("CU")
     true_bearing = math.atan2(-(view.center_px[0] - intr.cx) / intr.fx, 1.0)
     m = sim_cfg.camera.mount
