@@ -52,10 +52,6 @@ def _true_z_depth(sim: SimSetup, pose: tuple[float, float, float], poi: str) -> 
     return float(np.dot([sign.x_m - cx, sign.y_m - cy], [math.cos(cyaw), math.sin(cyaw)]))
 
 
-def _drives(result) -> list[float]:
-    return [p["achieved"] for e in result.executions for p in e["primitives"] if p["kind"] == "drive"]
-
-
 def test_a_ground_only_scale_is_measured_over_a_leg_and_the_run_reaches_the_viewpoint(sim, tmp_path):
     hw = Hardware()
     result = run_episode(sim, poi="CU", start=FACING_CU, seed=0, hardware_hook=hw, run_dir=tmp_path, record=False)
@@ -80,7 +76,8 @@ def test_a_sign_that_never_grows_fails_with_that_reason_and_is_not_driven_past(s
     result = run_episode(sim, poi="CU", start=FACING_CU, seed=0, hardware_hook=hw, run_dir=tmp_path, record=False)
     assert result.outcome == "failed"
     assert "did not grow" in result.reason
-    assert sum(_drives(result)) <= sim.cfg.agent.parallax_leg_m + 0.01  # only the leg was driven
+    x, y, _ = hw.base.true_pose()
+    assert math.hypot(x - FACING_CU[0], y - FACING_CU[1]) <= sim.cfg.agent.parallax_leg_m + 0.01  # the leg only
     start_depth = _true_z_depth(sim, FACING_CU, "CU")
     assert _true_z_depth(sim, hw.base.true_pose(), "CU") > start_depth - sim.cfg.agent.parallax_leg_m - 0.01
     _, left, right = hw.base.commands[-1]
