@@ -26,15 +26,29 @@ DEFAULT_MAX_BYTES = 2 << 30  # camera frames stop at 2 GiB; the other topics go 
 ODOMETRY_RATE_HZ = 25.0
 
 
-class RecordingCamera:
+class _Passthrough:
+    """A device wrapper: everything it does not record goes to the device, whose context (the safe stop on exit)
+    is the wrapper's."""
+
+    inner: Any
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def __enter__(self):
+        self.inner.__enter__()
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.inner.__exit__(*exc_info)
+
+
+class RecordingCamera(_Passthrough):
     """A camera whose frames (colour, and depth where the frame has it) are recorded as read; the simulator's
     per-pixel normals (3.7 MB a frame at 640x480) only with `normals`, when the run's normal source reads them."""
 
     def __init__(self, camera, recorder: RunRecorder, *, normals: bool) -> None:
         self.inner, self.recorder, self.normals = camera, recorder, normals
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)
 
     def read(self) -> Frame:
         frame = self.inner.read()
@@ -46,15 +60,8 @@ class RecordingCamera:
             self.recorder.normals(frame.stamp_s, frame.normals)
         return frame
 
-    def __enter__(self) -> "RecordingCamera":
-        self.inner.__enter__()
-        return self
 
-    def __exit__(self, *exc_info) -> None:
-        self.inner.__exit__(*exc_info)
-
-
-class RecordingBase:
+class RecordingBase(_Passthrough):
     """A base whose commands (/cmd_vel) and readings (/odom, /tf; the true pose in the simulator) are recorded."""
 
     def __init__(self, base, recorder: RunRecorder, drive: DiffDrive, now: Callable[[], float],
@@ -63,9 +70,6 @@ class RecordingBase:
         self.odometry = Odometry(drive)
         self._recorded_s = -math.inf
         self._was_moving = False
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self.inner, name)
 
     def set_wheel_velocities(self, left_rad_s: float, right_rad_s: float) -> None:
         self.inner.set_wheel_velocities(left_rad_s, right_rad_s)
@@ -83,13 +87,6 @@ class RecordingBase:
             if self.true_pose is not None:
                 self.recorder.true_pose(wheels.stamp_s, *self.true_pose())
         return wheels
-
-    def __enter__(self) -> "RecordingBase":
-        self.inner.__enter__()
-        return self
-
-    def __exit__(self, *exc_info) -> None:
-        self.inner.__exit__(*exc_info)
 
 
 def record_events(log, recorder: RunRecorder, ctx, base: RecordingBase) -> None:
