@@ -78,12 +78,16 @@ class SimSetup:
         else:
             intrinsics = camera_intrinsics(cfg)
         renderer = Renderer(world, intrinsics, seed=0)
-        pois = {s.name: PoiSpec(s.name, s.text, cached_sign_templates(world, renderer, s.name),
-                                s.height_m if board_heights else None)
+        pois = {s.name: PoiSpec(s.name, s.text, cached_sign_templates(world, renderer, s.name), s.height_m)
                 for s in world.pois()}
         map_poses = {s.name: s.map_pose() for s in world.pois()}
-        return SimSetup(cfg, world, intrinsics, renderer, pois, map_poses, make_perception(cfg, simulated=True),
-                        board_heights)
+        sim = SimSetup(cfg, world, intrinsics, renderer, pois, map_poses, make_perception(cfg, simulated=True))
+        return sim if board_heights else sim.without_board_heights()
+
+    def without_board_heights(self) -> "SimSetup":
+        """The same street for a robot whose signs were never measured: its POIs carry no board height."""
+        return dataclasses.replace(self, pois={n: dataclasses.replace(p, sign_height_m=None)
+                                               for n, p in self.pois.items()}, board_heights=False)
 
     def optimal_camera_pose(self, poi: str) -> tuple[float, float, float]:
         return optimal_viewpoint(self.world.sign(poi), self.intrinsics.fy, self.intrinsics.height,

@@ -300,8 +300,7 @@ class _Worker:
             else:
                 sim = SimSetup.build(cfg, self.world)
             if not variant.board_heights:
-                sim = replace(sim, pois={n: replace(p, sign_height_m=None) for n, p in sim.pois.items()},
-                              board_heights=False)
+                sim = sim.without_board_heights()
             self._memo.wrap(sim.perception)
             self._latency[key] = _StepLatency(sim.perception, self._memo)
             self._setups[key] = sim
