@@ -133,6 +133,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _replay_folder(args: argparse.Namespace) -> int:
+    from agent.app.eval.bench_report import percent_text
     from agent.app.replay_folder import replay_folder
 
     result = replay_folder(args.run_dir, config_path=args.config, world_path=args.world,
@@ -147,16 +148,12 @@ def _replay_folder(args: argparse.Namespace) -> int:
     print(f"{'POI':20s} {'runs':>4s}  {'paper %':>15s}  {'strict %':>15s}  {'template %':>15s}   recorded -> replayed")
     for poi in result["pois"]:
         a, b = rec["per_poi"][poi], rep["per_poi"][poi]
-        cells = [f"{_pct(a[k])} -> {_pct(b[k])}" for k in ("distance_accuracy_paper", "distance_accuracy_strict",
+        cells = [f"{percent_text(a[k])} -> {percent_text(b[k])}" for k in ("distance_accuracy_paper", "distance_accuracy_strict",
                                                             "template_accuracy")]
         print(f"{poi:20s} {a['pair_count']:4d}  " + "  ".join(f"{c:>15s}" for c in cells))
     for skipped in result["skipped"]:
         print(f"skipped {skipped['run_dir']}: {skipped['why']}")
     return 0
-
-
-def _pct(value: float | None) -> str:
-    return "-" if value is None else f"{value:.1f}"
 
 
 # --- gope plan ---------------------------------------------------------------------------------------------------

@@ -179,7 +179,7 @@ def _mean(values: Iterable[float | None]) -> float | None:
 
 # --- Markdown ---------------------------------------------------------------------------------------------------
 
-def _pct(v: float | None) -> str:
+def percent_text(v: float | None) -> str:
     return "–" if v is None else f"{v:.1f}"
 
 
@@ -199,8 +199,8 @@ def _poi_table(title: str, metric: str, rows: list[tuple[str, dict[str, Any]]], 
         label, numbers = reference
         lines.append(_row([label, *(f"{v:.1f}" for v in numbers), "", "1679"]))
     for label, s in rows:
-        lines.append(_row([label, *(_pct(s["per_poi"][p][metric]) for p in pois), _pct(s[metric]),
-                           _pct(s[metric + "_pooled"]), str(s["pair_count"])]))
+        lines.append(_row([label, *(percent_text(s["per_poi"][p][metric]) for p in pois), percent_text(s[metric]),
+                           percent_text(s[metric + "_pooled"]), str(s["pair_count"])]))
     return lines + [""]
 
 
@@ -256,8 +256,8 @@ def markdown(report: dict[str, Any]) -> str:
             lines.append(_row(["paper (reported): full", *(f"{v:.1f}" for v in PAPER_DISTANCE), "", "1679"]))
         rows = ablations + ([(full_key + " (full)", variants[full_key])] if full_key in variants else [])
         for label, s in rows:
-            lines.append(_row([label, *(_pct(s["per_poi"][p]["distance_accuracy_paper"]) for p in pois),
-                               _pct(s["distance_accuracy_paper"]), _pct(s["distance_accuracy_paper_pooled"]),
+            lines.append(_row([label, *(percent_text(s["per_poi"][p]["distance_accuracy_paper"]) for p in pois),
+                               percent_text(s["distance_accuracy_paper"]), percent_text(s["distance_accuracy_paper_pooled"]),
                                str(s["pair_count"])]))
         lines.append("")
     lines += ["## Errors and outcomes", "",
@@ -304,7 +304,7 @@ def markdown(report: dict[str, Any]) -> str:
             bands = first[name]
             lines += ["", _row(["", *labels]), _row(["---"] * (len(bands) + 1)),
                       _row(["pairs", *(str(b["pair_count"]) for b in bands)])]
-            lines += [_row([k, *(_pct(b["distance_accuracy_paper"]) for b in s["by_start"][name])])
+            lines += [_row([k, *(percent_text(b["distance_accuracy_paper"]) for b in s["by_start"][name])])
                       for k, s in with_bands]
     lines += ["", "## Why pairs missed the paper criterion", ""]
     for key, s in variants.items():
