@@ -8,7 +8,7 @@ import pytest
 
 from agent.app.dry_run import SimSetup
 from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
-from agent.app.sim_starts import start_in_view
+from agent.app.sim_starts import start_in_view, view_pois
 from agent.kernel.config_error import ConfigError
 from mocks.mock_camera import camera_world_pose
 from mocks.world import load_world
@@ -29,6 +29,7 @@ def test_the_start_sees_the_whole_sign_from_the_start_grid(sim, poi):
     assert view.visible_fraction >= 0.9
     x0, y0, x1, y1 = view.box
     assert 0 <= x0 < x1 <= sim.intrinsics.width and y1 - y0 >= sim.cfg.perception.min_text_height_px
+    assert poi in view_pois(sim, start)  # and perception's text detector finds a box on it (the benchmark's test)
 
 
 def test_the_start_is_seeded(sim):
