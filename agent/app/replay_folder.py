@@ -22,7 +22,7 @@ from agent.app.record_run import RECORDING_NAME
 from agent.app.replay import replay
 from agent.geometry import PathCommand, apply_path
 from agent.kernel.config_error import MISSING, ConfigError
-from agent.kernel.poses import compose, rotate, wrap_angle
+from agent.kernel.poses import compose, relative, wrap_angle
 from mocks.mock_camera import camera_world_pose
 
 
@@ -35,12 +35,6 @@ def _ideal_end(pose: tuple[float, float, float], command: dict[str, float]) -> t
     cmd = PathCommand(center_turn=0.0, turn1=math.radians(command["turn1_deg"]), distance=command["distance_m"],
                       turn2=math.radians(command["turn2_deg"]), method="replayed")
     return apply_path(pose, cmd)
-
-
-def _relative(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
-    """The pose b in the frame of a (so that compose(a, _relative(a, b)) == b)."""
-    dx, dy = rotate(-a[2], b[0] - a[0], b[1] - a[1])
-    return dx, dy, wrap_angle(b[2] - a[2])
 
 
 def _pose(d: dict[str, float]) -> tuple[float, float, float]:
@@ -60,7 +54,7 @@ def replayed_result(result: dict[str, Any], replayed: dict[str, Any], mount) -> 
     if last["replayed"] is None or last["true_pose"] is None:
         return out  # nothing to drive: not at the viewpoint
     at_plan = tuple(last["true_pose"])
-    carried = _relative(_ideal_end(at_plan, last["recorded"]), _pose(result["final_pose"]))
+    carried = relative(_ideal_end(at_plan, last["recorded"]), _pose(result["final_pose"]))
     bx, by, byaw = compose(_ideal_end(at_plan, last["replayed"]), carried)
     cam_x, cam_y, _, cam_yaw = camera_world_pose(bx, by, byaw, mount)
     ox, oy, oyaw = _pose(result["optimal_viewpoint"])

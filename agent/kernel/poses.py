@@ -32,6 +32,14 @@ def compose(pose_xy_yaw: Sequence[float], local_xy_yaw: Sequence[float]) -> tupl
     return x + dx, y + dy, yaw + local_xy_yaw[2]
 
 
+def relative(pose_xy_yaw: Sequence[float], other_xy_yaw: Sequence[float]) -> tuple[float, float, float]:
+    """SE(2): `other_xy_yaw` expressed in the frame of `pose_xy_yaw`, so compose(pose, relative(pose, other)) is
+    other (yaw wrapped)."""
+    x, y, yaw = pose_xy_yaw
+    dx, dy = rotate(-yaw, other_xy_yaw[0] - x, other_xy_yaw[1] - y)
+    return dx, dy, wrap_angle(other_xy_yaw[2] - yaw)
+
+
 def integrate_arc(pose: Pose, distance_m: float, turn_rad: float) -> Pose:
     """The pose after moving `distance_m` along a circular arc that turns by `turn_rad` (exact, any arc length).
 
