@@ -92,6 +92,10 @@ class AgentConfig:
     verify_ratio_tolerance: float = spec(0.10, gt=0, le=1, doc="relative tolerance on the height ratio")
     verify_normal_tolerance_deg: float = spec(6.0, gt=0, le=90,
                                               doc="how far off the sign's normal the final view may be")
+    # DONE is a claim about the pose: the final look's own estimate of the way left to the viewpoint must be within
+    # these (the benchmark's strict criterion). It also accepts a view the checks above reject once re-plans run out.
+    done_tolerance_m: float = spec(1.0, gt=0, le=10, doc="largest estimated distance left to the viewpoint at DONE")
+    done_tolerance_deg: float = spec(15.0, gt=0, le=90, doc="largest estimated heading left at DONE")
     accept_score: float = spec(0.5, gt=0, le=1, doc="the paper's template-matching acceptance threshold")
     # A full turn without a match: drive towards the best candidate and look again (a far sign reads garbled).
     approach_min_score: float = spec(0.2, gt=0, le=1, doc="a candidate this good is worth a closer look")

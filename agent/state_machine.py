@@ -18,7 +18,8 @@ import numpy as np
 from agent.kernel import interrupts
 from agent.config import PlannerConfig, RobotConfig
 from agent.executor import ExecutionFault, ExecutionReport, Executor
-from agent.geometry import CameraMount, PathCommand, PoiObservation, bearing_from_column, facing_normal, plan_path
+from agent.geometry import (CameraMount, PathCommand, PoiObservation, bearing_from_column, camera_goal,
+                            facing_normal, plan_path)
 from agent.kernel.poses import compose, wrap_angle
 from agent.perception.matching import PoiMatch
 from agent.perception.geometric import two_view_depth
@@ -108,6 +109,7 @@ class AgentContext:
     executions: list[ExecutionReport] = field(default_factory=list)
     reason: str = ""
     relocalised_pose: tuple[float, float, float] | None = None
+    remaining_error: tuple[float, float] | None = None  # m, deg to the viewpoint, by the last VERIFY's own look
 
     @property
     def mount(self) -> CameraMount:
@@ -494,17 +496,33 @@ class Agent:
         return State.VERIFY
 
     def on_verify(self) -> State:
+        """DONE needs a matched final view whose own estimate of the way left is within `done_tolerance_*`. The
+        view checks (centred, height ratio, normal) ask for a re-plan while re-plans remain; once they run out, a
+        view the estimate puts within tolerance is DONE all the same (it is there by the agent's own judgement),
+        and any other is FAILED."""
         ctx = self.ctx
         sighting = self._observe("final")
         agent_cfg = ctx.cfg.agent
         problems = self._view_problems(sighting)
-        if not problems:
+        remaining = ctx.remaining_error = remaining_error(sighting.observation, ctx.cfg.planner.optimal_ratio) \
+            if sighting.found and sighting.observation is not None else None
+        within = remaining is not None and remaining[0] <= agent_cfg.done_tolerance_m \
+            and remaining[1] <= agent_cfg.done_tolerance_deg
+        if remaining is not None and not within:
+            problems.append(f"this view puts the viewpoint {remaining[0]:.2f} m and {remaining[1]:.0f}° away "
+                            f"(DONE needs {agent_cfg.done_tolerance_m:g} m and {agent_cfg.done_tolerance_deg:g}°)")
+        out_of_replans = not ctx.options.refine or ctx.replans >= agent_cfg.max_replans
+        estimate = {"remaining_m": remaining[0], "remaining_deg": remaining[1]} if remaining else {}
+        if within and (not problems or out_of_replans):
             ctx.relocalised_pose = self._relocalise(sighting.observation)
-            ctx.log.event("verified", f"  view verified: score {sighting.match.score:.2f}",
-                          relocalised_pose=ctx.relocalised_pose)
+            ctx.log.event("verified", f"  view verified: score {sighting.match.score:.2f}, about {remaining[0]:.2f} m "
+                          f"and {remaining[1]:.0f}° from the viewpoint"
+                          + (" (checks not met: " + "; ".join(problems) + ")" if problems else ""),
+                          relocalised_pose=ctx.relocalised_pose, problems=problems, **estimate)
             return State.DONE
-        if not ctx.options.refine or ctx.replans >= agent_cfg.max_replans:
-            ctx.log.event("unverified", "  view not verified: " + "; ".join(problems), problems=problems)
+        if out_of_replans:
+            ctx.log.event("unverified", "  view not verified: " + "; ".join(problems), problems=problems,
+                          **estimate)
             if sighting.found and sighting.observation is not None:
                 ctx.relocalised_pose = self._relocalise(sighting.observation)
             return self._failed("view not verified after "
@@ -561,6 +579,17 @@ class _Candidate:
     score: float
     heading_rad: float
     range_m: float | None
+
+
+def remaining_error(obs: PoiObservation, optimal_ratio: float) -> tuple[float, float] | None:
+    """How far (m) and how much turned (deg) the camera is from the viewpoint this one look puts it at, or None
+    for a facade seen edge-on. Near the viewpoint it hardly depends on the depth's scale: there the standoff
+    Z·λ/λ_opt is Z itself, so a wrong scale moves both ends of the way left alike."""
+    try:
+        (tx, ty), heading = camera_goal(obs, optimal_ratio)
+    except ValueError:
+        return None
+    return math.hypot(tx, ty), abs(math.degrees(heading))
 
 
 def with_measured_scale(obs: PoiObservation, sign_size: float) -> PoiObservation:

@@ -226,6 +226,8 @@ def _score(sim: SimSetup, ctx: AgentContext, base, start, seed: int, wall_s: flo
     if last is not None and last.match is not None:
         result.poi_matched = bool(last.found and last.match.score >= cfg.agent.accept_score)
         result.final_score = last.match.score
+    if ctx.remaining_error is not None:
+        result.estimated_error_m, result.estimated_heading_error_deg = ctx.remaining_error
     if ctx.relocalised_pose is not None:
         result.relocalised_pose = pose_dict(ctx.relocalised_pose)
         result.relocalisation_error_m = math.hypot(ctx.relocalised_pose[0] - bx, ctx.relocalised_pose[1] - by)
@@ -335,7 +337,9 @@ def dry_run(*, config_path: Path, world_path: Path, poi: str | None, start: tupl
         err = result.position_error_m
         echo(f"outcome: {result.outcome}" + (f" ({result.reason})" if result.reason else ""))
         if err is not None:
-            echo(f"final camera {err:.2f} m and {result.heading_error_deg:.1f}° from the optimal viewpoint")
+            echo(f"final camera {err:.2f} m and {result.heading_error_deg:.1f}° from the optimal viewpoint"
+                 + (f" (the agent's own estimate: {result.estimated_error_m:.2f} m and "
+                    f"{result.estimated_heading_error_deg:.1f}°)" if result.estimated_error_m is not None else ""))
         if result.collision:
             hit = result.collision
             echo(f"warning: the true path ran into {hit['obstacle']} at x {hit['x']:.2f} m, y {hit['y']:.2f} m "

@@ -35,6 +35,9 @@ class EpisodeResult:
     optimal_viewpoint: Pose | None = None  # the camera pose the POI is best seen from (world truth)
     position_error_m: float | None = None  # final camera to the optimal viewpoint
     heading_error_deg: float | None = None
+    # the agent's own estimate of the same, from its final look (what a robot without ground truth knows)
+    estimated_error_m: float | None = None
+    estimated_heading_error_deg: float | None = None
     poi_matched: bool = False
     final_score: float | None = None
     relocalised_pose: Pose | None = None

@@ -101,7 +101,8 @@ def real_run(*, config_path: Path, poi: str, assume_yes: bool, dry_plan: bool, o
     finally:  # written on every way out, so a failed or interrupted run still says what happened
         if ctx is not None:
             result.update(outcome=ctx.state.value, reason=ctx.reason, states=ctx.states, commands=ctx.commands,
-                          relocalised_pose=ctx.relocalised_pose)
+                          relocalised_pose=ctx.relocalised_pose,
+                          estimated_error=dict(zip(("m", "deg"), ctx.remaining_error)) if ctx.remaining_error else None)
         if recorder is not None:
             recorder.close()
             result["recording"] = recording_report(recorder)

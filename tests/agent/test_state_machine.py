@@ -312,3 +312,47 @@ def test_a_sign_that_reads_as_another_poi_is_not_approached(tmp_path, gs25_is_po
     else:  # the control: the same view with GS25 unknown is worth a closer look, from the candidate's viewpoint
         assert approached and set(approached) == {"GS25"}
         assert any("to the candidate's viewpoint" in e.get("message", "") for e in events)
+
+
+@pytest.mark.parametrize("offset, turn_deg, facade_deg", [
+    ((0.0, 0.0), 0.0, 0.0), ((0.6, 0.0), 0.0, 30.0), ((0.0, -0.8), 4.0, -20.0), ((-1.5, 1.0), -12.0, 45.0)])
+def test_the_remaining_error_is_the_way_left_to_the_viewpoint(offset, turn_deg, facade_deg):
+    # Independent construction in a world frame: a sign 0.6 m tall at the origin facing facade_deg, its viewpoint
+    # where it fills the optimal share of a 480 px image (fy 457 px), a camera `offset` from there, turned turn_deg
+    # from facing the sign. The look is the camera's projection of the sign.
+    from agent.geometry import PoiObservation
+    from agent.state_machine import remaining_error
+
+    fy, rows, height, ratio = 457.0, 480, 0.6, 0.10
+    n = math.radians(facade_deg)
+    standoff = fy * height / (ratio * rows)
+    vx, vy = standoff * math.cos(n), standoff * math.sin(n)
+    cx, cy, yaw = vx + offset[0], vy + offset[1], n + math.pi + math.radians(turn_deg)
+    px, py = -cx, -cy  # the sign from the camera, world axes ...
+    x, y = math.cos(yaw) * px + math.sin(yaw) * py, -math.sin(yaw) * px + math.cos(yaw) * py  # ... camera axes
+    normal = (math.cos(n - yaw), math.sin(n - yaw))
+    obs = PoiObservation(math.atan2(y, x), x, normal, fy * height / x / rows)
+    metres, degrees = remaining_error(obs, ratio)
+    assert metres == pytest.approx(math.hypot(*offset), abs=1e-6)
+    assert degrees == pytest.approx(abs(turn_deg), abs=1e-6)
+
+
+def test_done_needs_the_final_views_own_estimate_within_tolerance(sim, tmp_path):
+    strict = _with_config(sim, agent=dataclasses.replace(sim.cfg.agent, done_tolerance_m=0.01, max_replans=0))
+    hw = Hardware()
+    result = _run(strict, FACING_CU, hw, tmp_path)
+    assert result.outcome == "failed" and "this view puts the viewpoint" in result.reason, result.reason
+    assert result.estimated_error_m > 0.01
+    hw.assert_stopped()
+
+
+def test_out_of_replans_a_view_the_estimate_puts_there_is_done(sim, tmp_path):
+    # View checks no view meets (a 0.1 % height ratio), no re-plan left: the estimate alone decides, and says why.
+    picky = _with_config(sim, agent=dataclasses.replace(sim.cfg.agent, verify_ratio_tolerance=0.001, max_replans=0))
+    result = _run(picky, FACING_CU, Hardware(), tmp_path)
+    assert result.outcome == "done", result.reason
+    assert result.estimated_error_m <= 1.0 and result.estimated_heading_error_deg <= 15.0
+    assert result.position_error_m <= 1.0, "the estimate said within 1 m; the truth agrees"
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    verified = next(e for e in events if e["event"] == "verified")
+    assert any("height ratio" in p for p in verified["problems"]) and verified["remaining_m"] <= 1.0

@@ -14,8 +14,8 @@ import pytest
 
 from agent.app.eval.bench import Candidates, ViewCache, run_viewpoint_bench, select_pairs, select_variants
 from agent.app.sim_starts import boxes_overlap
-from agent.app.eval.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, collisions, failure_reasons, reached,
-                                summarise, template_matched)
+from agent.app.eval.bench_report import (PAPER_CRITERION, STRICT_CRITERION, by_start, collisions, failure_reasons,
+                                         outcome_truth, reached, summarise, template_matched)
 from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
 from mocks.world import load_world
 
@@ -94,6 +94,16 @@ def test_collisions_count_pairs_that_touched_an_obstacle_and_how_many_still_reac
                {**_result("A", 1.0, 1.0), "collision": None}]
     assert collisions(results) == {"pairs": 2, "reached_paper": 1}
     assert collisions([_result("A", 1.0, 1.0)]) is None  # results from before the check: unknown, not zero
+
+
+def test_outcome_against_truth_splits_done_and_failed_by_the_strict_criterion():
+    results = [_result("A", 0.4, 3.0), _result("A", 1.0, 15.0), _result("A", 0.5, 16.0),  # done: there x2, not
+               _result("A", 0.8, 2.0, outcome="failed"), _result("A", 3.0, 2.0, outcome="failed"),
+               _result("A", None, None, outcome="error")]  # a crashed episode is neither DONE nor there
+    assert outcome_truth(results) == {"done_there": 2, "done_not_there": 1, "failed_there": 1,
+                                      "failed_not_there": 2, "done_precision": pytest.approx(200 / 3),
+                                      "failed_there_share": pytest.approx(100 / 6)}
+    assert outcome_truth([_result("A", 3.0, 2.0, outcome="failed")])["done_precision"] is None
 
 
 def test_breakdown_bands_by_start_distance_and_visible_share():
@@ -245,6 +255,9 @@ def test_small_run_report_matches_metrics_recomputed_from_its_pairs(small_run):
         assert v["speed"]["perception_step_ms_median"] == pytest.approx(statistics.median(steps))
         assert v["speed"]["loop_rate_hz_median"] == pytest.approx(
             statistics.median(e["loop_rate_hz"] for r in pairs for e in r["executions"]))
+        done = [r for r in pairs if r["outcome"] == "done"]
+        assert v["outcome_truth"]["done_there"] == sum(_within(r, 1.0, 15.0) for r in done)
+        assert all(r["estimated_error_m"] is not None for r in done)
         hit = [r for r in pairs if r["collision"]]
         assert v["collisions"] == {"pairs": len(hit), "reached_paper": sum(_within(r, 5.0, 60.0) for r in hit)}
         bands = v["by_start"]["distance_m"]

@@ -101,11 +101,25 @@ def summarise(results: Sequence[Result], pois: Sequence[str]) -> dict[str, Any]:
         median_relocalisation_error_m=median(r.get("relocalisation_error_m") for r in results),
         outcomes=dict(Counter(r["outcome"] for r in results)),
         measuring_legs=sum(r.get("measuring_legs", 0) for r in results),
+        outcome_truth=outcome_truth(results),
         collisions=collisions(results),
         failure_reasons=failure_reasons(results),
         per_poi=per_poi,
     )
     return summary
+
+
+def outcome_truth(results: Sequence[Result]) -> dict[str, Any]:
+    """What the agent said against where it ended (strict criterion): DONE and there, DONE and not there, FAILED
+    and there, FAILED and not there (crashed episodes count as FAILED); DONE precision is the share of DONE that
+    are there, and FAILED-but-there a share of all pairs. The agent acts on its outcome, so both errors matter."""
+    done = [reached(r, STRICT_CRITERION) for r in results if r["outcome"] == "done"]
+    failed = [reached(r, STRICT_CRITERION) for r in results if r["outcome"] != "done"]
+    return {"done_there": sum(done), "done_not_there": len(done) - sum(done),
+            "failed_there": sum(failed), "failed_not_there": len(failed) - sum(failed),
+            "done_precision": percent(done),
+            "failed_there_share": percent([r["outcome"] != "done" and reached(r, STRICT_CRITERION)
+                                           for r in results])}
 
 
 def collisions(results: Sequence[Result]) -> dict[str, int] | None:
@@ -275,6 +289,18 @@ def markdown(report: dict[str, Any]) -> str:
                            _num(s["median_relocalisation_error_m"]), outcomes,
                            f"{hits['pairs']} ({hits['reached_paper']})" if hits else "not checked",
                            str(s.get("measuring_legs", 0))]))
+    lines += ["", "## Outcome against truth", "",
+              f"What the agent said (DONE or FAILED) against where it ended, by the strict criterion "
+              f"({STRICT_CRITERION.position_m:g} m, {STRICT_CRITERION.heading_deg:g}°). DONE precision: DONE "
+              "pairs that are there; FAILED but there: a share of all pairs.", "",
+              _row(["variant", "DONE, there", "DONE, not there", "FAILED, there", "FAILED, not there",
+                    "DONE precision (%)", "FAILED but there (%)"]),
+              _row(["---"] * 7)]
+    for key, s in variants.items():
+        t = s["outcome_truth"]
+        lines.append(_row([key, str(t["done_there"]), str(t["done_not_there"]), str(t["failed_there"]),
+                           str(t["failed_not_there"]), percent_text(t["done_precision"]),
+                           percent_text(t["failed_there_share"])]))
     estimate = (f" At this run's CPU time per pair ({sp['cpu_s_per_pair']:.1f} s for all variants), the full test "
                 f"set of {report['test_set_pairs']} pairs would take about {sp['estimated_full_run_s'] / 60:.0f} min "
                 f"with {report['workers']} worker(s) on free cores." if sp.get("estimated_full_run_s") else "")
