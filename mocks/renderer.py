@@ -169,8 +169,13 @@ class _SceneBuilder:
     def signs(self, signs: tuple[Sign, ...]) -> None:
         facades = {f.name: f for f in self.world.facades}
         for i, s in enumerate(signs):
-            light = 0.5 * (1.0 + float(_shade(facades[s.facade].normal, self.world)))  # signs are lit boxes
-            surface = self.surface(functools.partial(_sign_texture, s, light), (s.width_m, s.height_m), SIGN_PX_PER_M,
+            facade = facades[s.facade]
+            shade = float(_shade(facade.normal, self.world))
+            if s.board:
+                texture = functools.partial(_sign_texture, s, 0.5 * (1.0 + shade))  # signs are lit boxes
+            else:  # letters on the wall, lit as the wall is
+                texture = functools.partial(_lettering_texture, self.world.seed, facade, s, shade)
+            surface = self.surface(texture, (s.width_m, s.height_m), SIGN_PX_PER_M,
                                    s.z_m - s.height_m / 2, s.z_m + s.height_m / 2, min_px=tx.SIGN_MIN_PX, sign=i,
                                    bias_m=SIGN_BIAS_M)
             left = np.array([s.x_m, s.y_m]) - s.width_m / 2 * s.right
@@ -205,7 +210,23 @@ def _facade_texture(world_seed: int, f: Facade, shade: float, px_per_m: float) -
 
 def _sign_texture(s: Sign, light: float, px_per_m: float) -> np.ndarray:
     return _lit(tx.sign_texture(s.text, s.width_m, s.height_m, px_per_m, s.background_bgr, s.text_bgr, s.font,
-                                s.bold), light)
+                                s.bold, font_file=s.font_file), light)
+
+
+def _lettering_texture(world_seed: int, f: Facade, s: Sign, shade: float, px_per_m: float) -> np.ndarray:
+    """A sign without a board: its letters on the part of its facade's texture it covers (the facade drawn at the
+    same share of its full resolution as the sign), so the wall shows between them."""
+    wall = _facade_image(world_seed, f, px_per_m * FACADE_PX_PER_M / SIGN_PX_PER_M)
+    w, h = tx.texture_size(s.width_m, s.height_m, px_per_m, tx.SIGN_MIN_PX)
+    sx, sy = wall.shape[1] / f.length_m, wall.shape[0] / f.height_m  # wall texels per metre
+    left_m, top_m = s.along_m - s.width_m / 2, f.height_m - (s.z_m + s.height_m / 2)  # from the wall's top left
+    # texel centres of the sign's texture -> the wall's texture (pixel centres at integers in both)
+    to_wall = np.array([[s.width_m * sx / w, 0.0, left_m * sx + 0.5 * s.width_m * sx / w - 0.5],
+                        [0.0, s.height_m * sy / h, top_m * sy + 0.5 * s.height_m * sy / h - 0.5]])
+    backdrop = cv2.warpAffine(wall, to_wall, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                              borderMode=cv2.BORDER_REPLICATE)
+    return _lit(tx.sign_texture(s.text, s.width_m, s.height_m, px_per_m, s.background_bgr, s.text_bgr, s.font,
+                                s.bold, font_file=s.font_file, backdrop=backdrop), shade)
 
 
 def _cylinder_texture(world: World, o: Occluder, size_m: tuple[float, float], px_per_m: float) -> np.ndarray:

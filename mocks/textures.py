@@ -304,17 +304,26 @@ SIGN_MIN_PX = 8
 
 
 def sign_texture(text: str, width_m: float, height_m: float, px_per_m: float, background_bgr: tuple[int, int, int],
-                 text_bgr: tuple[int, int, int], font: str, bold: bool = False, supersample: int = 3) -> np.ndarray:
+                 text_bgr: tuple[int, int, int], font: str, bold: bool = False, supersample: int = 3, *,
+                 font_file: str | None = None, backdrop: np.ndarray | None = None) -> np.ndarray:
     """A sign board: background, a thin border in the text colour, and the text as large as fits, anti-aliased.
 
     Drawn `supersample` times larger with LINE_AA, then area-reduced, so strokes are smooth at any font size.
+    `font_file`: a TrueType / OpenType font drawn instead of the Hershey `font`. `backdrop`: lettering without a
+    board, drawn on this image of the wall behind it (the texture's size) with no border.
     """
     w, h = texture_size(width_m, height_m, px_per_m, SIGN_MIN_PX)
     big_w, big_h = w * supersample, h * supersample
-    img = np.empty((big_h, big_w, 3), np.uint8)
-    img[:] = background_bgr
-    border = max(1, round(0.04 * big_h))
-    cv2.rectangle(img, (border, border), (big_w - 1 - border, big_h - 1 - border), text_bgr, border, cv2.LINE_AA)
+    if backdrop is None:
+        img = np.empty((big_h, big_w, 3), np.uint8)
+        img[:] = background_bgr
+        border = max(1, round(0.04 * big_h))
+        cv2.rectangle(img, (border, border), (big_w - 1 - border, big_h - 1 - border), text_bgr, border, cv2.LINE_AA)
+    else:  # nearest-neighbour up, area down: the wall comes back unchanged between the letters
+        img = cv2.resize(backdrop, (big_w, big_h), interpolation=cv2.INTER_NEAREST)
+    if font_file is not None:
+        _font_file_text(img, text, font_file, text_bgr)
+        return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
     face = FONTS[font]
     (tw, th), _ = cv2.getTextSize(text, face, 1.0, 1)
     scale = min(0.86 * big_w / tw, 0.58 * big_h / th)
@@ -325,6 +334,20 @@ def sign_texture(text: str, width_m: float, height_m: float, px_per_m: float, ba
     origin = ((big_w - tw) // 2, (big_h + th) // 2)
     cv2.putText(img, text, origin, face, scale, text_bgr, thickness, cv2.LINE_AA)
     return cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+
+
+FONT_FILE_PROBE_PX = 100  # size the text is measured at before it is scaled to fit
+
+
+def _font_file_text(img: np.ndarray, text: str, font_file: str, text_bgr: tuple[int, int, int]) -> None:
+    """The text in a font file's face, as large as fits the same share of the image as Hershey text, its line box
+    (ascenders to descenders) centred."""
+    big_h, big_w = img.shape[:2]
+    face = cv2.FontFace(font_file)
+    _, _, tw, th = cv2.getTextSize((big_w, big_h), text, (0, 0), face, FONT_FILE_PROBE_PX)
+    size = max(1, int(FONT_FILE_PROBE_PX * min(0.86 * big_w / tw, 0.58 * big_h / th)))  # whole pixels
+    x, y, tw, th = cv2.getTextSize((big_w, big_h), text, (0, 0), face, size)
+    cv2.putText(img, text, ((big_w - tw) // 2 - x, (big_h - th) // 2 - y), text_bgr, face, size)
 
 
 def sky_strip(horizon_bgr: tuple[int, int, int], zenith_bgr: tuple[int, int, int], rows: int,

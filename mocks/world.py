@@ -9,6 +9,7 @@ right for a viewer standing in front of it. The format is documented in docs/wor
 from __future__ import annotations
 
 import difflib
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +40,9 @@ MAX_GRID_NODES = 10_000  # the shipped street has 308; each node is checked for 
 MAX_FACADE_LENGTH_M = 80.0
 # The renderer keeps a 516 px band of ground texture per zone in the atlas (at most 32766 px tall, mocks/textures.py).
 MAX_GROUND_ZONES = 32
+# Where a sign's `font_file` given as a bare file name is looked for (recursively): the usual font folders.
+FONT_DIRS = (Path("/usr/share/fonts"), Path("/usr/local/share/fonts"), Path.home() / ".local/share/fonts",
+             Path.home() / ".fonts", Path("/Library/Fonts"))
 
 _GEOMETRY_TOLERANCE_M = 1e-6
 
@@ -97,6 +101,14 @@ class SignSpec:
     font: HersheyFont = "FONT_HERSHEY_DUPLEX"
     bold: bool = False
     poi: bool = False
+    font_file: str | None = spec(None, doc="a TrueType / OpenType font drawn instead of `font`: a path, or a file "
+                                           "name found in the system's font folders")
+    board: bool = spec(True, doc="false: no board and no border, the letters straight on the facade")
+
+    def __post_init__(self) -> None:
+        if self.font_file is not None and self.bold:
+            raise invalid("bold", self.bold, f"sign {shown(self.name)}: bold does not apply to a font_file (name the "
+                                             "file of a bold face)")
 
 
 @dataclass(frozen=True)
@@ -118,6 +130,8 @@ class Sign:
     text_bgr: Colour
     font: HersheyFont
     bold: bool
+    font_file: str | None = None  # absolute path of the font drawn instead of `font`
+    board: bool = True
 
     def map_pose(self) -> tuple[float, float, float]:
         """(x_m, y_m, yaw_rad) of the sign centre, yaw = heading of the outward normal."""
@@ -447,7 +461,41 @@ def _place_sign(s: SignSpec, facades: dict[str, Facade], key: str) -> Sign:
     return Sign(name=s.name, text=s.text, is_poi=s.poi, facade=s.facade, along_m=s.along_m, width_m=s.width_m,
                 height_m=s.height_m, x_m=float(centre[0]), y_m=float(centre[1]), z_m=s.center_height_m,
                 normal_yaw_rad=math.atan2(n[1], n[0]), background_bgr=s.background_bgr, text_bgr=s.text_bgr,
-                font=s.font, bold=s.bold)
+                font=s.font, bold=s.bold,
+                font_file=None if s.font_file is None else _font_path(s.font_file, f"{key}.font_file"),
+                board=s.board)
+
+
+def _font_path(given: str, key: str) -> str:
+    """The absolute path of a sign's font file (a path, or a file name in FONT_DIRS), checked to be a font that
+    OpenCV draws."""
+    import cv2  # only worlds with font files need it here
+
+    if not hasattr(cv2, "FontFace"):
+        raise invalid(key, given, f"drawing a font file needs OpenCV >= 5 (cv2.FontFace); this is {cv2.__version__}")
+    path = Path(given).expanduser()
+    try:
+        found = path.resolve() if path.is_file() else _system_fonts().get(given)
+    except (OSError, RuntimeError):  # a name too long for a path, a symlink loop
+        found = None
+    if found is None:
+        where = "" if path.name != given else f" (looked in {', '.join(str(d) for d in FONT_DIRS if d.is_dir())})"
+        raise invalid(key, given, f"no such font file{where}")
+    if not cv2.FontFace(str(found)).getName():
+        raise invalid(key, given, f"{found} is not a font OpenCV can read (TrueType or OpenType)")
+    return str(found)
+
+
+@functools.lru_cache(maxsize=1)
+def _system_fonts() -> dict[str, Path]:
+    """Every file in FONT_DIRS by its name (the first in sorted order where names repeat)."""
+    found: dict[str, Path] = {}
+    for folder in FONT_DIRS:
+        if folder.is_dir():
+            for file in sorted(folder.rglob("*")):
+                if file.is_file():
+                    found.setdefault(file.name, file.resolve())
+    return found
 
 
 def _check_no_overlap(signs: tuple[SignSpec, ...]) -> None:

@@ -1,9 +1,11 @@
 """The geometric depth source (no model files) against renderer truth, side by side with the emulated networks,
 stereo and the true depth, in two worlds.
 
-Worlds: the shipped kwanjeong_sim with the robot config's camera (1.0 m up), and ARCADE_WORLD below with the camera
-0.6 m up. `--views N` grid views per world are drawn as perception_eval.sample_views draws them (seeded, each with
-its own camera noise seed). Each view is captured by a MockCamera (true depth and normals) and a MockStereoCamera:
+Worlds: the shipped kwanjeong_sim with the robot config's camera (1.0 m up), and the shipped arcade_sim
+(configs/worlds/arcade_sim.yaml: other facade angles, plain walls, signs on both sides, lettering without boards,
+other faces and cases) with the camera ARCADE_CAMERA_HEIGHT_M = 0.6 m up; `--world` replaces both. `--views N`
+grid views per world are drawn as perception_eval.sample_views draws them (seeded, each with its own camera noise
+seed). Each view is captured by a MockCamera (true depth and normals) and a MockStereoCamera:
 both see the same colour image. Every POI at least MIN_VISIBLE_FRACTION in view is looked for
 (`Perception.observe`, depth source geometric); when the accepted box lies on its sign (perception_eval.owner_sign)
 that same match is measured (`Perception.measure`) with each source:
@@ -35,90 +37,26 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
-import yaml
 
 from agent.app.eval.pool import evaluate
 from agent.app.eval.perception_eval import MIN_VISIBLE_FRACTION, View, owner_sign, sample_views
-from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, load_robot_config
+from agent.app.robot_config import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, WORLD_DIR, load_robot_config
 from agent.kernel.config_error import ConfigError
 
 SOURCES = ("geometric", "geometric-ground", "monocular", "stereo", "sim")
 DEPTH_BANDS_M = (0.0, 4.0, 8.0, 12.0)          # [0, 4), [4, 8), [8, 12), [12, inf)
 ANGLE_BANDS_DEG = (0.0, 5.0, 20.0, 40.0, 60.0)  # [0, 5) is fronto-parallel
 
-# A second street, unlike kwanjeong_sim in what the geometric source reads: other facade angles (0 to 50° off the
-# street, both ways), plain walls without a shopfront (no fascia, no plinth: the wall meets the ground directly), a
-# sidewalk paved in part and asphalt elsewhere (no kerb line there), signs 2.4 to 4.2 m up and 0.5 to 1.0 m tall,
-# another sun. It is a world file's text (docs/world-format.md), so it can move to configs/worlds/ as it is.
-ARCADE_WORLD = """
-name: arcade_sim
-seed: 23
-lighting: {sun_azimuth_deg: 120, sun_elevation_deg: 55, ambient: 0.55}
-sky: {horizon_bgr: [230, 222, 215], zenith_bgr: [200, 150, 100]}
-ground:
-  texture: asphalt
-  zones:
-    - {texture: pavers, x_min_m: -12, y_min_m: 5.2, x_max_m: 15, y_max_m: 30}
-walkable_area: [[-0.6, -0.6], [35.4, -0.6], [35.4, 4.2], [-0.6, 4.2]]
-start_grid: {origin: [0.0, 0.0], spacing_m: 1.2, count_x: 30, count_y: 4, heading_count: 12, heading_step_deg: 30}
-facades:
-  - {name: bakery_front, start: [-6.0, 7.0], end: [3.0, 7.0], height_m: 6.0, texture: plaster, color_bgr: [180, 205, 225]}
-  - {name: optician_front, start: [3.0, 7.0], end: [9.0, 8.9], height_m: 9.0, texture: brick, shopfront: false}
-  - {name: books_side, start: [9.0, 8.9], end: [9.0, 7.5], height_m: 12.0, texture: plaster, shopfront: false}
-  - {name: books_front, start: [9.0, 7.5], end: [15.0, 7.5], height_m: 12.0, texture: glass, color_bgr: [140, 150, 160]}
-  - {name: pharmacy_front, start: [15.0, 7.5], end: [19.0, 12.3], height_m: 7.0, texture: plaster, shopfront: false,
-     color_bgr: [210, 215, 220]}
-  - {name: hotel_side, start: [19.0, 12.3], end: [21.0, 10.0], height_m: 14.0, texture: brick, shopfront: false}
-  - {name: hotel_front, start: [21.0, 10.0], end: [29.0, 7.2], height_m: 14.0, texture: brick, color_bgr: [70, 80, 110]}
-  - {name: cinema_front, start: [29.0, 7.2], end: [38.0, 7.2], height_m: 8.0, texture: plaster, shopfront: false,
-     color_bgr: [150, 170, 190]}
-  - {name: market_row, start: [40.0, -5.0], end: [-8.0, -5.0], height_m: 4.5, texture: brick, color_bgr: [90, 100, 130]}
-signs:
-  - {name: Morning Bakery, text: MORNING BAKERY, facade: bakery_front, along_m: 5.5, center_height_m: 2.7, width_m: 3.4,
-     height_m: 0.6, background_bgr: [250, 245, 235], text_bgr: [40, 70, 150], font: FONT_HERSHEY_TRIPLEX, poi: true}
-  - {name: Optika, text: OPTIKA, facade: optician_front, along_m: 3.1, center_height_m: 3.2, width_m: 2.0,
-     height_m: 0.55, background_bgr: [40, 40, 40], text_bgr: [250, 250, 250], font: FONT_HERSHEY_DUPLEX, bold: true,
-     poi: true}
-  - {name: City Books, text: CITY BOOKS, facade: books_front, along_m: 3.0, center_height_m: 2.75, width_m: 2.6,
-     height_m: 0.55, background_bgr: [30, 90, 30], text_bgr: [240, 240, 240], font: FONT_HERSHEY_DUPLEX, poi: true}
-  - {name: Pharmacy, text: PHARMACY, facade: pharmacy_front, along_m: 3.1, center_height_m: 2.4, width_m: 2.4,
-     height_m: 0.5, background_bgr: [60, 160, 40], text_bgr: [255, 255, 255], font: FONT_HERSHEY_DUPLEX, bold: true,
-     poi: true}
-  - {name: Grand Hotel, text: GRAND HOTEL, facade: hotel_front, along_m: 4.2, center_height_m: 4.2, width_m: 3.6,
-     height_m: 0.8, background_bgr: [20, 30, 60], text_bgr: [120, 200, 240], font: FONT_HERSHEY_COMPLEX, poi: true}
-  - {name: Cinema, text: CINEMA, facade: cinema_front, along_m: 4.5, center_height_m: 3.0, width_m: 3.0,
-     height_m: 1.0, background_bgr: [30, 30, 180], text_bgr: [80, 230, 250], font: FONT_HERSHEY_DUPLEX, bold: true,
-     poi: true}
-  - {name: Flower Market, text: FLOWER MARKET, facade: market_row, along_m: 24.0, center_height_m: 2.6, width_m: 3.6,
-     height_m: 0.6, background_bgr: [230, 240, 250], text_bgr: [120, 40, 160], font: FONT_HERSHEY_DUPLEX, poi: true}
-  - {name: bakery open sign, text: OPEN, facade: bakery_front, along_m: 1.2, center_height_m: 1.7, width_m: 0.8,
-     height_m: 0.3, background_bgr: [255, 255, 255], text_bgr: [30, 30, 220], font: FONT_HERSHEY_SIMPLEX, bold: true}
-  - {name: books sign, text: BOOKS, facade: books_front, along_m: 5.2, center_height_m: 1.6, width_m: 1.0,
-     height_m: 0.3, background_bgr: [240, 240, 240], text_bgr: [30, 90, 30], font: FONT_HERSHEY_DUPLEX}
-  - {name: hotel sign, text: HOTEL, facade: hotel_front, along_m: 7.6, center_height_m: 2.5, width_m: 1.2,
-     height_m: 0.4, background_bgr: [20, 30, 60], text_bgr: [120, 200, 240], font: FONT_HERSHEY_COMPLEX}
-  - {name: market sign, text: MARKET, facade: market_row, along_m: 34.0, center_height_m: 2.6, width_m: 2.0,
-     height_m: 0.5, background_bgr: [40, 120, 200], text_bgr: [255, 255, 255], font: FONT_HERSHEY_DUPLEX}
-occluders:
-  - {name: tree trunk, shape: cylinder, center: [12.0, 5.8], radius_m: 0.15, z_max_m: 2.6, texture: bark}
-  - {name: tree canopy, shape: cylinder, center: [12.0, 5.8], radius_m: 0.8, z_min_m: 2.4, z_max_m: 4.6, texture: foliage}
-  - {name: post, shape: cylinder, center: [25.0, 5.6], radius_m: 0.07, z_max_m: 4.5, texture: metal}
-  - {name: bus shelter, shape: box, center: [33.0, 5.9], length_m: 3.0, width_m: 1.2, z_max_m: 2.5, texture: concrete}
-"""
+# The second street, configs/worlds/arcade_sim.yaml, seen from a lower camera: that world differs from kwanjeong_sim
+# in what the geometric source reads (facade angles, plain walls meeting the ground, a kerb-less asphalt half, boards
+# 2.4 to 4.2 m up; its header comment lists the rest), and a camera 0.6 m up puts its horizon lower than the robot's.
+ARCADE_WORLD = WORLD_DIR / "arcade_sim.yaml"
 ARCADE_CAMERA_HEIGHT_M = 0.6
-
-
-def arcade_world():
-    from agent.kernel.validation import build
-    from mocks.world import World
-
-    return build(World, yaml.safe_load(ARCADE_WORLD), "geometric_eval.ARCADE_WORLD")
 
 
 @dataclass(frozen=True)
 class Case:
-    """A world (a world file, or "arcade" for ARCADE_WORLD) and the camera height it is seen from (None: the
-    robot config's)."""
+    """A world file and the camera height it is seen from (None: the robot config's)."""
 
     world: str
     camera_height_m: float | None = None
@@ -126,10 +64,10 @@ class Case:
     def load(self):
         from mocks.world import load_world
 
-        return arcade_world() if self.world == "arcade" else load_world(self.world)
+        return load_world(self.world)
 
 
-DEFAULT_CASES = (Case(str(DEFAULT_WORLD)), Case("arcade", ARCADE_CAMERA_HEIGHT_M))
+DEFAULT_CASES = (Case(str(DEFAULT_WORLD)), Case(str(ARCADE_WORLD), ARCADE_CAMERA_HEIGHT_M))
 
 
 # --- one view -----------------------------------------------------------------------------------------------------
@@ -377,8 +315,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=1, help="processes, each with its own simulator and sessions")
     p.add_argument("--world", type=Path, action="append",
-                   help="a world file, seen from the config's camera (repeatable; default: kwanjeong_sim and "
-                        "ARCADE_WORLD)")
+                   help="a world file, seen from the config's camera (repeatable; default: kwanjeong_sim, and "
+                        f"arcade_sim from {ARCADE_CAMERA_HEIGHT_M:g} m up)")
     p.add_argument("--config", type=Path, default=DEFAULT_ROBOT_CONFIG)
     p.add_argument("--json", action="store_true", help="print the summaries as JSON instead of Markdown")
     p.add_argument("--out", type=Path, help="folder for geometric-eval.json (with every record) and .md")
