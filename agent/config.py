@@ -9,6 +9,7 @@ config file's folder.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import field, replace
 from pathlib import Path
 from typing import Annotated, Literal
@@ -119,6 +120,29 @@ class AgentConfig:
     parallax_leg_m: float = spec(1.5, gt=0, le=20, doc="longest measuring leg toward a sign scaled by the ground only")
 
 
+TESSERACT_LANGUAGE = re.compile(r"[A-Za-z0-9_]+(/[A-Za-z0-9_]+)?")  # "kor", "chi_sim", "script/Hangul"
+
+
+@section
+class FallbackReaderConfig:
+    """A second recogniser for the text boxes the main one reads empty or less confident than `below`: the
+    scripts its dictionary lacks (PP-OCRv4 has no Hangul syllables). Its read replaces the main one's when it is
+    the more confident. `kind: tesseract` runs the `tesseract` program with `languages` (`tesseract
+    --list-langs`; Debian: apt-get install tesseract-ocr tesseract-ocr-kor)."""
+
+    kind: Literal["tesseract"]
+    languages: tuple[str, ...]
+    below: float = spec(0.9, gt=0, le=1, doc="a main read less confident than this is read again")
+
+    def __post_init__(self) -> None:
+        if not self.languages:
+            raise invalid("languages", [], "expected at least one language, e.g. [kor]")
+        for i, language in enumerate(self.languages):
+            if not TESSERACT_LANGUAGE.fullmatch(language):
+                raise invalid(f"languages[{i}]", language, "a language as `tesseract --list-langs` names it "
+                                                          "(letters, digits, '_'), e.g. kor")
+
+
 @section
 class PerceptionConfig:
     detection_scales: tuple[DetectionScale, ...] = (1.0, 2.0)
@@ -134,6 +158,7 @@ class PerceptionConfig:
     embedding_model: str | None = None
     normal_source: Literal["fit", "sim", "model"] = "fit"
     normal_model: str | None = None
+    fallback_reader: FallbackReaderConfig | None = None
 
     def __post_init__(self) -> None:
         if not self.detection_scales:

@@ -94,10 +94,13 @@ def _print_json(obj: object) -> None:
 def cmd_config_check(args: argparse.Namespace) -> int:
     from agent.app.robot_config import check_robot_config
 
-    cfg = check_robot_config(args.file)
+    warnings: list[str] = []  # a POI only its templates can match, ...: the file is usable, so status 0
+    cfg = check_robot_config(args.file, warnings.append if args.json else
+                             lambda line: print(f"gope: warning: {line}", file=sys.stderr))
     if args.json:
         _print_json({"file": str(args.file), "ok": True, "name": cfg.name, "camera": cfg.camera.driver,
-                     "base": cfg.base.driver, "depth": cfg.depth.source, "method": cfg.planner.method})
+                     "base": cfg.base.driver, "depth": cfg.depth.source, "method": cfg.planner.method,
+                     "warnings": warnings})
     else:
         print(f"{args.file}: ok — robot '{cfg.name}', camera {cfg.camera.driver}, base {cfg.base.driver}, "
               f"depth {cfg.depth.source}, planner {cfg.planner.method}")
@@ -183,20 +186,58 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_models(args: argparse.Namespace) -> int:
     from agent.perception import models
+    from agent.perception.scripts import ctc_dictionary, describe_scripts
 
     if args.action == "fetch":  # a no-op when both are present and verified
         models.ensure_models(args.model_dir)
     statuses = models.model_status(args.model_dir)
     ok = all(s.present and s.sha_ok for s in statuses)
+    # the recogniser's dictionary says which scripts it can ever read
+    entries = [{**s.as_dict(), **(_reads(ctc_dictionary, s.path) if s.name == "rec" and s.present else {})}
+               for s in statuses]
+    tesseract = _tesseract_reads()
     if args.json:
-        _print_json({"ok": ok, "models": [s.as_dict() for s in statuses]})
+        _print_json({"ok": ok, "models": entries, "tesseract": tesseract})
     else:
-        for s in statuses:
+        def reads(entry: dict) -> str:
+            return describe_scripts(entry["scripts"]) if entry["scripts"] is not None else f"nothing: {entry['why']}"
+
+        for s, entry in zip(statuses, entries):
             state = "ok" if s.present and s.sha_ok else ("corrupt (sha256 mismatch)" if s.present else "missing")
             print(f"{s.name:32s} {state:28s} {s.path}")
+            if "scripts" in entry:
+                print(f"  reads {reads(entry)}")
+        if tesseract["binary"] is None:
+            print(f"{'tesseract (fallback reader)':32s} {'not installed':28s} {tesseract['install']}")
+        else:
+            print(f"{'tesseract (fallback reader)':32s} {'ok':28s} {tesseract['binary']} ({tesseract['tessdata']})")
+            for language in tesseract["languages"]:
+                print(f"  {language['name']} reads {reads(language)}")
         if not ok:
             print("some models are missing or corrupt: run `gope models fetch`", file=sys.stderr)
     return 0 if ok else EXIT_USAGE
+
+
+def _reads(dictionary: Callable[[Path], list[str]], path: Path) -> dict:
+    """{"scripts": characters per script} of a recogniser's dictionary file, or {"scripts": None, "why": ...}."""
+    from agent.perception.scripts import scripts_of
+
+    try:
+        return {"scripts": scripts_of(dictionary(path))}
+    except (OSError, ValueError) as exc:
+        return {"scripts": None, "why": str(exc)}
+
+
+def _tesseract_reads() -> dict:
+    """The optional fallback reader: the `tesseract` on PATH and what each of its languages reads."""
+    from agent.perception.tesseract_reader import find_tesseract, install_hint, language_dictionary
+
+    setup = find_tesseract()
+    if setup is None:
+        return {"binary": None, "install": install_hint(["kor"])}
+    return {"binary": setup.binary, "tessdata": str(setup.tessdata),
+            "languages": [{"name": name, "path": str(setup.traineddata(name)),
+                           **_reads(language_dictionary, setup.traineddata(name))} for name in setup.languages]}
 
 
 # --- gope sim render ---------------------------------------------------------------------------------------------
@@ -387,7 +428,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("config", help="validate robot configs")
     csub = c.add_subparsers(dest="action", metavar="ACTION", required=True)
-    cc = csub.add_parser("check", help="validate one robot config file and the model files it uses")
+    cc = csub.add_parser("check", help="validate one robot config file, the model files it uses and whether its "
+                                       "recognisers read each POI's text")
     cc.add_argument("file", type=Path, help="robot config YAML to check")
     _json_option(cc)
     cc.set_defaults(func=cmd_config_check)
@@ -414,9 +456,11 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(pl)
     pl.set_defaults(func=cmd_plan)
 
-    m = sub.add_parser("models", help="list, verify or fetch the perception models")
+    m = sub.add_parser("models", help="list, verify or fetch the perception models; which scripts each recogniser "
+                                      "reads")
     m.add_argument("action", nargs="?", choices=("list", "fetch"), default="list",
-                   help="list (and verify) the cached models, or fetch the missing ones (default list)")
+                   help="list (and verify) the cached models and what the text recognisers read (the OCR model, "
+                        "the optional Tesseract's languages), or fetch the missing models (default list)")
     m.add_argument("--model-dir", type=Path, default=None, help="model cache (default $GOPE_MODEL_DIR or "
                                                                "~/.cache/gope/models)")
     _json_option(m)

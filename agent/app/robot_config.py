@@ -3,14 +3,15 @@
 The `camera:` and `base:` sections are the driver's own (`driver` picks which keys they have, from the registries in
 `agent.app.devices`), so a key of another device is an unknown key; `depth.sim_error` is the simulator's error model.
 Every mistake in a file is reported at once, a line each. `robot_config_schema()` is the JSON Schema for editors.
-`check_robot_config` is `gope config check`: the file, and the model files its sources would load.
+`check_robot_config` is `gope config check`: the file, the model files its sources would load, the fallback text
+reader, and whether the recognisers can read each POI's text.
 """
 
 from __future__ import annotations
 
 from dataclasses import field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 # The shipped configs are package data (configs/__init__.py): found in a checkout and an installed wheel alike.
 # Named here too, beside the loader, for its callers.
@@ -21,7 +22,12 @@ from agent.kernel.camera_config import PinholeCameraConfig
 from agent.kernel.config_error import MISSING, ConfigError, display_path
 from agent.kernel.validation import (build, check_kind, choice_of, invalid, read_yaml, required_keys, schema_of,
                                      section)
+from agent.perception.model_files import MODEL_FILES, model_folder
 from agent.perception.model_hints import DEPTH_MODEL_HINT, EMBEDDING_MODEL_HINT, NORMAL_MODEL_HINT, OCR_MODEL_HINT
+from agent.perception.scripts import ctc_dictionary, known_characters, unread_characters
+from agent.perception.tesseract_reader import (LANGUAGE_FOR_SCRIPT, TesseractSetup, find_tesseract,
+                                              language_dictionary, unavailable)
+from agent.perception.text_normalize import canonical_text
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
 from mocks.sim_perception_config import SimDepthErrorConfig
 from mocks.world import World
@@ -79,10 +85,15 @@ def load_robot_config(path: str | Path) -> RobotConfigFile:
     return cfg
 
 
-def check_robot_config(path: str | Path) -> RobotConfigFile:
+def check_robot_config(path: str | Path, warn: Callable[[str], None] | None = None) -> RobotConfigFile:
     """`load_robot_config`, and every model file the config's depth source, normal source and perception would
     load must be a file. Existence only, nothing is loaded (a check stays fast); a file that is no usable model is
-    found when the run loads it. The OCR models' cache is not looked at: a run fetches it on first use."""
+    found when the run loads it. The OCR models' cache is not required: a run fetches it on first use.
+
+    A configured fallback reader must be installed. Then each POI's text against the characters the recognisers
+    can output (their dictionaries, read from the files): a POI none of whose text they read is matched by its
+    templates only, or, without templates, never (an error); `warn` is told each POI they read only in part or
+    not at all, and when the recogniser's dictionary is not at hand to check against."""
     cfg = load_robot_config(path)
     p = cfg.perception
     # (key, path, hint, the setting that needs it or None): only the models the configured sources load
@@ -103,6 +114,59 @@ def check_robot_config(path: str | Path) -> RobotConfigFile:
         elif model and not cfg.resolve(model).is_file():
             problems.append(ConfigError(str(path), key, model,
                                         f"no file at {display_path(cfg.resolve(model))}; {hint}"))
+    setup = find_tesseract() if p.fallback_reader else None
+    problem = unavailable(setup, p.fallback_reader.languages) if p.fallback_reader else None
+    if problem:
+        problems.append(ConfigError(str(path), "perception.fallback_reader.languages",
+                                    list(p.fallback_reader.languages), problem))
+    elif cfg.pois:  # (with the fallback reader unusable, what it would read is unknown)
+        problems += _unreadable_poi_texts(cfg, str(path), setup, warn or (lambda line: None))
     if problems:
         raise ConfigError.of(problems)
     return cfg
+
+
+def _unreadable_poi_texts(cfg: RobotConfigFile, path: str, setup: TesseractSetup | None,
+                          warn: Callable[[str], None]) -> list[ConfigError]:
+    """The POIs whose text has characters no configured recogniser can output: a warning each, an error for one
+    that is then never matched (nothing of its text is read, no templates)."""
+    p = cfg.perception
+    rec = (cfg.resolve(p.rec_model) if p.rec_model else
+           model_folder(cfg.resolve(p.model_dir) if p.model_dir else None) / MODEL_FILES["rec"].file)
+    if not rec.is_file():
+        if not p.rec_model:  # (a configured one that is missing is an error already)
+            warn(f"{path}: pois: not checked against what the text recogniser reads: its model is not fetched yet "
+                 f"(gope models fetch)")
+        return []
+    try:
+        dictionary = ctc_dictionary(rec)
+    except (OSError, ValueError) as exc:
+        warn(f"{path}: pois: not checked against what the text recogniser reads: {exc}")
+        return []
+    readers = rec.name
+    if p.fallback_reader and setup is not None:
+        dictionary += [c for language in p.fallback_reader.languages
+                       for c in language_dictionary(setup.traineddata(language))]
+        readers += f", tesseract {'+'.join(p.fallback_reader.languages)}"
+    known = known_characters(dictionary)
+    problems = []
+    for i, poi in enumerate(cfg.pois):
+        missing = unread_characters(poi.text, known)
+        if not missing:
+            continue
+        what = ", ".join(f"{script} {chars!r}" for script, chars in missing.items())
+        languages = sorted({LANGUAGE_FOR_SCRIPT[s] for s in missing if s in LANGUAGE_FOR_SCRIPT})
+        reader = (f"perception.fallback_reader {{kind: tesseract, languages: [{', '.join(languages)}]}}" if languages
+                  else "a perception.fallback_reader with a language that reads it")
+        read = "".join(c for c in canonical_text(poi.text) if c in known)
+        where = f"{path}: pois[{i}] {poi.name!r}: no configured recogniser ({readers}) reads {what}"
+        if read:
+            warn(f"{where}: only {read!r} of its text can match; {reader} would read the rest")
+        elif poi.templates:
+            warn(f"{where}: it is matched by its templates only; {reader} would read its text")
+        else:
+            problems.append(ConfigError(path, f"pois[{i}].text", poi.text,
+                                        f"POI {poi.name!r}: no templates, and no recogniser reads {what}: never "
+                                        f"matched; add templates or a fallback_reader"
+                                        f"{' with languages [' + ', '.join(languages) + ']' if languages else ''}"))
+    return problems

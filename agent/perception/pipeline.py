@@ -1,8 +1,10 @@
 """Perception for one frame: find the POI's sign and measure it.
 
-detect text (multi-scale DB) -> recognise it (CTC) -> score every box against the POI -> measure the best one if
-it reaches the acceptance score (bearing, z-depth, facade normal, height ratio) -> a `Sighting` that says what was
-found, why not if not, and how long each stage took. `annotate` draws a sighting for the run's images.
+detect text (multi-scale DB) -> recognise it (CTC; with `perception.fallback_reader`, the boxes it read empty or
+doubtfully read again by a second recogniser, for the scripts its dictionary lacks) -> score every box against the
+POI -> measure the best one if it reaches the acceptance score (bearing, z-depth, facade normal, height ratio) -> a
+`Sighting` that says what was found, why not if not, and how long each stage took. `annotate` draws a sighting for
+the run's images.
 """
 
 from __future__ import annotations
@@ -16,15 +18,16 @@ from typing import Mapping
 import cv2
 import numpy as np
 
-from agent.config import PerceptionConfig
+from agent.config import FallbackReaderConfig, PerceptionConfig
 from agent.geometry import PoiObservation
 from agent.perception.matching import EmbeddingModel, PoiMatch, PoiMatcher, PoiSpec
 from agent.perception.measure import MeasureError, Measurement, measure_poi, poi_depth, sign_image
 from agent.perception.model_hints import EMBEDDING_MODEL_HINT
-from agent.perception.models import ensure_models, onnx_session
+from agent.perception.models import ModelError, ensure_models, onnx_session
 from agent.perception.sources import DepthEstimator, NormalEstimator, SignGeometrySource
+from agent.perception.tesseract_reader import TesseractReader, find_tesseract, unavailable
 from agent.perception.text_detection import TextBox, TextDetector
-from agent.perception.text_recognition import TextRecognizer
+from agent.perception.text_recognition import TextRecognizer, rectified_crop
 from agent.kernel.interfaces import Frame
 
 __all__ = ["Perception", "PoiSpec", "Sighting", "annotate"]
@@ -65,8 +68,10 @@ class Perception:
         """`models` may give the model paths by name ("det", "rec", "embedding"); otherwise they come from the
         config (det_model, rec_model, embedding_model) or, for the OCR models, the verified model folder.
         `fallback` measures the sign by geometry where the depth source cannot (no valid depth on it, no facade
-        beside it) or measures it with a confidence under `fallback_below` and geometry does better."""
+        beside it) or measures it with a confidence under `fallback_below` and geometry does better. The config's
+        `fallback_reader`, when set, must be usable here: ModelError otherwise, before any model is loaded."""
         cfg = perception_cfg
+        self.fallback_reader = _fallback_reader(cfg.fallback_reader) if cfg.fallback_reader else None
         paths = dict(models or {})
         for name, configured in (("det", cfg.det_model), ("rec", cfg.rec_model)):
             if name not in paths and configured:
@@ -102,6 +107,9 @@ class Perception:
             return Sighting(poi.name, False, "no text in frame", [], None, None, 0.0, timings)
         with clock("recognize"):
             boxes = self.recognizer.recognize(image, boxes)
+        if self.fallback_reader is not None:
+            with clock("read_again"):
+                boxes = self._read_again(image, boxes)
         with clock("match"):
             candidates = self.matcher.match(image, boxes, poi)
             best = self.matcher.best(candidates)
@@ -118,6 +126,17 @@ class Perception:
         reason = f"matched {best.text!r} (score {best.score:.2f})"
         return Sighting(poi.name, True, reason, boxes, best, m.observation, best.score * m.confidence, timings,
                         candidates, m.normal_method, m.normal_confidence, m.details, m.scale_cue)
+
+    def _read_again(self, image: np.ndarray, boxes: list[TextBox]) -> list[TextBox]:
+        """The boxes read empty or less confidently than `fallback_reader.below`, read by the fallback reader;
+        its read is kept where it is the more confident (on a Latin sign a Hangul reader's misreads score low)."""
+        doubtful = [i for i, b in enumerate(boxes) if b.text_score < self.cfg.fallback_reader.below]
+        reads = self.fallback_reader.read([rectified_crop(image, boxes[i].quad) for i in doubtful])
+        boxes = list(boxes)
+        for i, (text, score) in zip(doubtful, reads):
+            if text and score > boxes[i].text_score:
+                boxes[i] = replace(boxes[i], text=text, text_score=score)
+        return boxes
 
     def measure_candidate(self, frame: Frame, candidate: PoiMatch, poi: PoiSpec) -> PoiObservation | None:
         """A box that was not accepted, measured as if it were the POI's sign (None when it cannot be): where to
@@ -188,6 +207,15 @@ class Perception:
         padded, offset = _pad_for_detection(small)
         boxes = self.detector.detect(padded, (1.0,))
         return [TextBox(((b.quad - offset) / k).astype(np.float32), b.score, b.scale) for b in boxes]
+
+
+def _fallback_reader(cfg: FallbackReaderConfig) -> TesseractReader:
+    """The configured second recogniser, checked now: a run that would read nothing with it stops at start-up."""
+    setup = find_tesseract()
+    problem = unavailable(setup, cfg.languages)
+    if problem is not None:
+        raise ModelError(f"perception.fallback_reader (kind {cfg.kind}, languages {list(cfg.languages)}): {problem}")
+    return TesseractReader(setup, cfg.languages)
 
 
 def _pad_for_detection(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,10 +14,15 @@ LOOKALIKE_GROUPS = ("O0Q", "I1L", "S5", "B8", "Z2", "G6")
 _FOLD = {c: group[0] for group in LOOKALIKE_GROUPS for c in group[1:]}
 
 
+def canonical_text(text: str) -> str:
+    """Upper case letters and digits only (NFKC first: full-width forms become ASCII, Hangul jamo sequences
+    compose into syllables), before look-alikes are folded."""
+    return "".join(c for c in unicodedata.normalize("NFKC", text).upper() if c.isalnum())
+
+
 def normalize_text(text: str) -> str:
     """Upper case letters and digits only, look-alikes folded."""
-    upper = unicodedata.normalize("NFKC", text).upper()
-    return "".join(_FOLD.get(c, c) for c in upper if c.isalnum())
+    return "".join(_FOLD.get(c, c) for c in canonical_text(text))
 
 
 def edit_distance(a: str, b: str) -> int:

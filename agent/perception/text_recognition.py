@@ -18,6 +18,7 @@ import numpy as np
 import onnxruntime as ort
 
 from agent.perception.models import ModelError
+from agent.perception.scripts import CHARACTER_KEY
 from agent.perception.text_detection import TextBox
 
 INPUT_HEIGHT = 48
@@ -25,7 +26,6 @@ MIN_WIDTH = 16          # pixels at INPUT_HEIGHT; narrower crops are padded to t
 MAX_WIDTH = 960         # pixels at INPUT_HEIGHT (an aspect of 20); longer lines are squeezed to fit
 BATCH_SIZE = 8
 MAX_PADDING = 0.15      # share of a batch's input that may be padding
-CHARACTER_KEY = "character"
 
 
 class TextRecognizer:

@@ -42,6 +42,11 @@ executor:
 planner:
   method: exact
   optimal_ratio: 0.10
+# Signs in a script the text recogniser does not read (`gope models` lists what it reads: no Hangul) are read again
+# by Tesseract where the recogniser reads a box empty or less confidently than `below`; `gope config check` names
+# each POI whose text no configured recogniser reads. Needs `apt-get install tesseract-ocr tesseract-ocr-kor`.
+# perception:
+#   fallback_reader: {kind: tesseract, languages: [kor], below: 0.9}
 # The signs this robot can find (`gope run --poi NAME`). `gope poi add --config THIS_FILE --name NAME --text TEXT
 # [--sign-height-m H] [--map-pose=X,Y,YAW_DEG]` adds one here, keeping this file's comments, and
 # `gope poi capture --config THIS_FILE --name NAME` its templates, taken with this robot's camera. An entry:
