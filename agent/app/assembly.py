@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Iterable
 
 from agent.config import RobotConfig
 from agent.kernel.camera_config import PinholeCameraConfig
@@ -102,8 +103,9 @@ def make_normal_estimator(cfg: RobotConfig, *, simulated: bool, seed: int = 0):
     return OnnxNormals(cfg.resolve(cfg.perception.normal_model))
 
 
-def make_perception(cfg: RobotConfig, *, simulated: bool, seed: int = 0):
-    """Perception with the config's depth and normal sources; model paths resolved against the config file."""
+def make_perception(cfg: RobotConfig, *, simulated: bool, seed: int = 0, known_names: Iterable[str] | None = None):
+    """Perception with the config's depth and normal sources; model paths resolved against the config file.
+    `known_names` (default: the config's POIs' texts) are the names matching tells apart."""
     from agent.perception.pipeline import Perception
 
     p = cfg.perception
@@ -118,4 +120,5 @@ def make_perception(cfg: RobotConfig, *, simulated: bool, seed: int = 0):
         fallback = GeometricDepth(cfg.camera.mount.z_m)
     return Perception(p, cfg.agent.accept_score, depth=make_depth_estimator(cfg, simulated=simulated, seed=seed),
                       normals=make_normal_estimator(cfg, simulated=simulated, seed=seed), models=models,
-                      fallback=fallback, fallback_below=cfg.depth.fallback_below)
+                      fallback=fallback, fallback_below=cfg.depth.fallback_below,
+                      known_names=[poi.text for poi in cfg.pois] if known_names is None else known_names)

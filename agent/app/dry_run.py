@@ -81,7 +81,8 @@ class SimSetup:
         pois = {s.name: PoiSpec(s.name, s.text, cached_sign_templates(world, renderer, s.name), s.height_m)
                 for s in world.pois()}
         map_poses = {s.name: s.map_pose() for s in world.pois()}
-        sim = SimSetup(cfg, world, intrinsics, renderer, pois, map_poses, make_perception(cfg, simulated=True))
+        sim = SimSetup(cfg, world, intrinsics, renderer, pois, map_poses,
+                       make_perception(cfg, simulated=True, known_names=[p.text for p in pois.values()]))
         return sim if board_heights else sim.without_board_heights()
 
     def without_board_heights(self) -> "SimSetup":

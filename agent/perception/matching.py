@@ -1,7 +1,14 @@
 """POI matching: which detected text box, if any, is the sign we are looking for.
 
 Three kinds of evidence, each a score in [0, 1]:
-- text: similarity of the recognised text to the POI's text (normalised edit distance, look-alikes folded);
+- text: whether the recognised text is the POI's whole name (`text_evidence`). The read and the name are aligned
+  letter by letter (spaces ignored, so merged and split words align; look-alikes the recogniser confuses cost
+  nothing). Two shares come out: how much of the name the read shows, each word weighted by how distinctive it is
+  (inverse document frequency over the known sign names and a list of common sign words), and how much of the read
+  the name does not explain. The score is the first times a consistency that falls fast with the second: a partial
+  or noisy read of the name keeps its share, another sign that shares a word or most letters ("NO PARKING" for
+  "DOUBLE PARKING", "GM125" for "GS25") does not. Nor does a read that lacks a code of the name or, away from the
+  image border, a distinctive word at its start or end ("HOTEL" lettering beside "Grand Hotel");
 - features: local-feature matching (SIFT, Lowe's ratio test, RANSAC homography) of the box's rectified crop
   against the POI's template images. A match counts only as far as it explains the whole box: the score is the
   RANSAC inlier share times the overlap (IoU) of the template's text region, mapped through the homography, with
@@ -9,15 +16,22 @@ Three kinds of evidence, each a score in [0, 1]:
 - embedding (the paper's method, when an embedding model is configured): crop and templates resized to 224 x 224,
   ImageNet-normalised, cosine similarity of the model's output features, best template.
 The fused score is the weighted mean of the available ones; a box is the POI when its fused score reaches the
-acceptance threshold (the paper's 0.5). Visual evidence is computed only for boxes whose text leaves the threshold
-reachable, so a street full of unrelated signs costs little.
+acceptance threshold (the paper's 0.5). Below it the score ranks candidates worth a closer look: there the text part
+is the larger of the text score and the read's share of the name's letters, whatever their weight ("CAFE" far off
+may be "Cafe Pascucci" seen from too far), kept under the threshold. Visual evidence is computed only for boxes
+whose text leaves the threshold reachable, so a street full of unrelated signs costs little.
 """
 
 from __future__ import annotations
 
+import math
+import re
+import unicodedata
 import weakref
+from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable
+from functools import lru_cache
+from typing import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -26,9 +40,12 @@ import onnxruntime as ort
 from agent.perception.measure import sign_to_text_ratio
 from agent.perception.models import ModelError
 from agent.perception.text_detection import TextBox, line_runs, quad_iou
-from agent.perception.text_normalize import text_similarity
+from agent.perception.text_normalize import canonical_text
 from agent.perception.text_recognition import rectified_crop
 
+# Kept from the edit-distance score: with the whole-name text score they accept 413 (was 414) of 626 reads of POI
+# signs, far and partial ones included, in 700 rendered views of both streets (7 lost, partial reads that now stay
+# candidates; 6 gained), and 2 (was 18) of 7805 reads of other signs.
 WEIGHTS = {"text": 0.6, "features": 0.4, "embedding": 0.4}
 EMBED_SIZE = 224
 IMAGENET_MEAN_RGB = np.array([0.485, 0.456, 0.406], np.float32)
@@ -38,6 +55,29 @@ RATIO_TEST = 0.8
 MIN_GOOD_MATCHES = 8     # fewer cannot support a homography estimate worth trusting
 FULL_INLIERS = 16        # this many RANSAC inliers count as full support
 RANSAC_REPROJ_PX = 4.0
+
+# Words on many signs whatever the place is called: what a place is, where it is, what a notice says. Each counts as
+# if COMMON_WORD_SIGNS other known signs carried it, so it weighs less than a name's own words.
+COMMON_SIGN_WORDS = frozenset("""
+    CAFE COFFEE BAKERY BAR PUB RESTAURANT GRILL KITCHEN PIZZA CHICKEN BURGER FOOD TEA HOTEL MOTEL INN HOSTEL
+    SHOP STORE MART MARKET SUPERMARKET PHARMACY BANK BOOK BOOKS SALON HAIR NAILS BEAUTY CLINIC DENTAL HOSPITAL
+    OPTICAL GYM FITNESS STUDIO GALLERY CINEMA THEATRE THEATER LIBRARY MUSEUM SCHOOL ACADEMY CHURCH OFFICE POST
+    STATION CENTRE CENTER PLAZA MALL HALL HOUSE STREET ST ROAD RD AVENUE
+    NO PARKING ENTRANCE ENTRY EXIT OPEN CLOSED TOILET TOILETS WC NOTICE WARNING DANGER CAUTION STOP ONLY PRIVATE
+    KEEP OUT SMOKING LITTER PUSH PULL THE AND OF AT IN ON FOR CO LTD INC""".split())
+COMMON_WORD_SIGNS = 2
+# Letter/digit pairs the recogniser reads for one another: measured with PP-OCRv4 rec on 2500 random letter/digit
+# strings drawn 6-10 px tall in four Hershey fonts, blurred and squeezed (as far and oblique signs are), each pair
+# read as the other in >= 10 % of its occurrences in one direction (L/1: lower-case l); and G/9, lower-case "gs25"
+# read "9s25". Reading one for the other costs nothing. Not look-alikes there: G/6 (< 1 %) and L/I (~5 %, and
+# only across case), unlike the folding of text_normalize.
+LOOKALIKE_PAIRS = frozenset(map(frozenset, ("O0", "OQ", "0Q", "I1", "L1", "S5", "B8", "Z2", "G9")))
+# the share of a read the name does not explain at which its consistency falls to 1/e: 90 % of the reads of
+# rendered POI signs have under 0.07 (consistency > 0.92), three quarters of test_confusable_names' other names over
+# 0.15 (< 0.70)
+FOREIGN_TOLERANCE = 0.25
+CODE_MAX_LETTERS = 3      # a word this short is a code ("CU", "KFC"): one misread letter makes another code
+HINT_CEILING = 0.9        # a candidate ranked by its letter share scores at most this share of the threshold
 
 
 @dataclass(eq=False)
@@ -66,6 +106,140 @@ class PoiMatch:
     text: str
     score: float
     breakdown: dict[str, float | None]
+
+
+def words(text: str) -> list[str]:
+    """The words of a text (split at anything but letters and digits), each canonical: upper case, NFKC."""
+    return [w for w in map(canonical_text, re.split(r"[\W_]+", unicodedata.normalize("NFKC", text))) if w]
+
+
+class SignVocabulary:
+    """How distinctive each word of a sign is: 1 / the number of known sign names carrying it (the configured POIs'
+    names, plus COMMON_WORD_SIGNS for a common sign word), 1 for a word no known name has."""
+
+    def __init__(self, names: Iterable[str] = ()) -> None:
+        self.names = frozenset(names)
+        self.signs = Counter(w for name in self.names for w in set(words(name)))
+
+    def including(self, name: str) -> "SignVocabulary":
+        """This vocabulary with `name` among the known names (itself when it is already)."""
+        return self if name in self.names else SignVocabulary(self.names | {name})
+
+    def weight(self, word: str) -> float:
+        return 1.0 / max(1, self.signs[word] + (COMMON_WORD_SIGNS if word in COMMON_SIGN_WORDS else 0))
+
+    def __eq__(self, other: object) -> bool:  # by the names, so evidence computed once is found again
+        return isinstance(other, SignVocabulary) and other.names == self.names
+
+    def __hash__(self) -> int:
+        return hash(self.names)
+
+
+@dataclass(frozen=True)
+class TextEvidence:
+    """How a read compares with a sign's name. coverage: the share of the name's weight the read shows; foreign:
+    the share of the read the name does not explain; score: whether the read is the name, coverage x consistency,
+    0 while a code of the name is not read whole; hint: how much of the sign the read may show, its share of the
+    name's letters (unweighted, codes in part too) x consistency."""
+
+    coverage: float
+    foreign: float
+    score: float
+    hint: float
+
+
+@lru_cache(maxsize=8192)  # a street's signs are read alike frame after frame
+def text_evidence(read: str, name: str, vocabulary: SignVocabulary | None = None, *, cut_start: bool = False,
+                  cut_end: bool = False) -> TextEvidence:
+    """`read` against the sign `name`, word weights from `vocabulary` (the name's own words otherwise). Each aligned
+    pair of characters shows the name by its credit (`_credit`); a read character aligned to none is foreign, a
+    name character aligned to none is unseen (a sign partly out of view, or too small to read in full).
+    Not the name, whatever the rest (score 0, the hint stands): a code of the name (a word with a digit, or of at
+    most CODE_MAX_LETTERS) not read whole, as "GS2" may be GS24; a distinctive word (not a common sign word) wholly
+    unseen before the read, or after it, unless the read may be cut there (`cut_start`, `cut_end`: its box reaches
+    the image border), as "les jours" lettering is not "tous les jours" cut short."""
+    vocabulary = (vocabulary or SignVocabulary()).including(name)
+    name_words, read_words = words(name), words(read)
+    a, b = "".join(name_words), "".join(read_words)
+    if not a or not b:
+        return TextEvidence(0.0, 1.0 if b else 0.0, 0.0, 0.0)
+    wa = [vocabulary.weight(w) for w in name_words for _ in w]
+    wb = [vocabulary.weight(w) for w in read_words for _ in w]
+    credits, paired, read_credits = [0.0] * len(a), [False] * len(a), [0.0] * len(b)
+    pairs, foreign = [], 0.0
+    misread = False  # a misread letter since the last one read right: a second in a row is another word, not noise
+    for i, j in _alignment(a, b):
+        if i is None:
+            foreign += 1.0
+        elif j is not None:
+            credit = _credit(a[i], b[j])
+            credits[i] = read_credits[j] = 0.0 if misread and credit < 1.0 else credit
+            paired[i], misread = True, credit < 1.0
+            pairs.append((i, j))
+            foreign += 1.0 - credits[i]
+    # a common word of the read shows no more of a distinctive word it happens to align with ("NO" with DOUBLE's O)
+    # than it weighs, unless every letter of it is the name's ("and" of Grand)
+    fragment = [min(read_credits[s:e]) == 1.0 for (s, e) in _spans(read_words) for _ in range(s, e)]
+    shown_weight = sum(credits[i] * (wa[i] if fragment[j] else min(wa[i], wb[j])) for i, j in pairs)
+    spans = _spans(name_words)
+    codes_whole = all(min(credits[s:e]) == 1.0 for (s, e), w in zip(spans, name_words) if _is_code(w))
+    seen = [i for i, p in enumerate(paired) if p]
+    first, last = (seen[0], seen[-1]) if seen else (len(a), -1)
+    missing = [w for (s, e), w in zip(spans, name_words) if w not in COMMON_SIGN_WORDS
+               and (e <= first and not cut_start or s > last and not cut_end)]
+    coverage, foreign_share, shown = shown_weight / sum(wa), foreign / len(b), sum(credits)
+    consistency = math.exp(-(foreign_share / FOREIGN_TOLERANCE) ** 2)
+    # 1 - the unseen share, in the edit-distance score's own arithmetic: a third of a name's letters then fuses to
+    # 0.2 exactly, the agent's default worth a closer look, where 4/12 would round below it
+    hint = (1.0 - (len(a) - shown) / len(a)) * consistency
+    return TextEvidence(coverage, foreign_share, coverage * consistency if codes_whole and not missing else 0.0, hint)
+
+
+def _spans(words: list[str]) -> list[tuple[int, int]]:
+    """Where each word lies in the words joined: (start, end) character indices."""
+    ends = np.cumsum([len(w) for w in words])
+    return [(int(e) - len(w), int(e)) for e, w in zip(ends, words)]
+
+
+def _is_code(word: str) -> bool:
+    return len(word) <= CODE_MAX_LETTERS or any(c.isdigit() for c in word)
+
+
+@lru_cache(maxsize=None)
+def _credit(x: str, y: str) -> float:
+    """How much reading `y` where the name has `x` shows the name: all of it for the same character or a
+    look-alike; half for another letter (a letter stood there, misread); nothing for another digit (a code's digits
+    are what tells it from the next code)."""
+    if x == y or frozenset((x, y)) in LOOKALIKE_PAIRS:
+        return 1.0
+    return 0.0 if x.isdigit() or y.isdigit() else 0.5
+
+
+def _alignment(a: str, b: str) -> tuple[tuple[int | None, int | None], ...]:
+    """A least-cost alignment of `a` (the name) and `b` (the read): (i, j) pairs, i or j None where a character
+    has no counterpart. Costs: 1 to leave a character unpaired, 2 x (1 - credit) to pair two (0, 1 or 2)."""
+    pair_cost = [[round(2 * (1 - _credit(x, y))) for y in b] for x in a]
+    cost = [list(range(len(b) + 1))]
+    for i, row_cost in enumerate(pair_cost, 1):  # Levenshtein's recurrence, unrolled: this runs for every box read
+        above, left = cost[-1], i
+        row = [left]
+        for j, c in enumerate(row_cost):
+            left = min(above[j] + c, above[j + 1] + 1, left + 1)
+            row.append(left)
+        cost.append(row)
+    pairs = []
+    i, j = len(a), len(b)
+    while i or j:  # ties: a pair, then an unseen name character, then a foreign read character
+        if i and j and cost[i][j] == cost[i - 1][j - 1] + pair_cost[i - 1][j - 1]:
+            i, j = i - 1, j - 1
+            pairs.append((i, j))
+        elif i and cost[i][j] == cost[i - 1][j] + 1:
+            i -= 1
+            pairs.append((i, None))
+        else:
+            j -= 1
+            pairs.append((None, j))
+    return tuple(reversed(pairs))
 
 
 class EmbeddingModel:
@@ -111,10 +285,13 @@ class PoiMatcher:
     """Scores text boxes against a POI. Template features are computed once per PoiSpec and kept while it lives."""
 
     def __init__(self, accept_score: float = 0.5, embedding: EmbeddingModel | None = None,
-                 find_text: Callable[[np.ndarray], list[TextBox]] | None = None) -> None:
+                 find_text: Callable[[np.ndarray], list[TextBox]] | None = None,
+                 known_names: Iterable[str] = ()) -> None:
         """`find_text(image)` detects the text boxes in a template (the detector); without it the whole template
-        is taken as its text, and the sign's proportions are unknown."""
+        is taken as its text, and the sign's proportions are unknown. `known_names`: the text of every POI the
+        robot knows (a word two of them share tells them apart less)."""
         self.accept_score = accept_score
+        self.vocabulary = SignVocabulary(known_names)
         self.embedding = embedding
         self.find_text = find_text
         self.sift = cv2.SIFT_create(nfeatures=400)
@@ -131,17 +308,26 @@ class PoiMatcher:
             if self.embedding is not None:
                 weights["embedding"] = WEIGHTS["embedding"]
         total_weight = sum(weights.values())
+        vocabulary = self.vocabulary.including(poi.text)
         scored = []
+        width = image.shape[1]
         for box in boxes + line_runs(boxes):
-            parts: dict[str, float | None] = {"text": text_similarity(box.text, poi.text),
-                                              "features": None, "embedding": None}
-            reachable = (weights["text"] * parts["text"] + total_weight - weights["text"]) / total_weight
+            # a box within half a letter of the image's side may be a sign cut there
+            x0, x1, margin = box.quad[:, 0].min(), box.quad[:, 0].max(), box.height_px / 2
+            text = text_evidence(box.text, poi.text, vocabulary, cut_start=bool(x0 <= margin),
+                                 cut_end=bool(x1 >= width - 1 - margin))
+            parts: dict[str, float | None] = {"text": text.score, "features": None, "embedding": None}
+            reachable = (weights["text"] * max(text.score, text.hint) + total_weight - weights["text"]) / total_weight
             if templates and reachable >= self.accept_score:
                 crop = rectified_crop(image, box.quad)
                 parts["features"] = self.feature_score(crop, poi)
                 if "embedding" in weights:
                     parts["embedding"] = self.embedding_score(crop, poi)
-            score = sum(w * (parts[k] or 0.0) for k, w in weights.items()) / total_weight
+            visual = sum(w * (parts[k] or 0.0) for k, w in weights.items() if k != "text")
+            score = (weights["text"] * text.score + visual) / total_weight
+            if score < self.accept_score:
+                hint = (weights["text"] * text.hint + visual) / total_weight
+                score = max(score, min(hint, HINT_CEILING * self.accept_score))
             scored.append(PoiMatch(box, box.text, float(np.clip(score, 0.0, 1.0)), parts))
         return sorted(scored, key=lambda m: (m.score, m.box.height_px), reverse=True)
 

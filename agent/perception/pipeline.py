@@ -13,7 +13,7 @@ import functools
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Mapping
+from typing import Iterable, Mapping
 
 import cv2
 import numpy as np
@@ -64,12 +64,15 @@ class Perception:
     def __init__(self, perception_cfg: PerceptionConfig, accept_score: float = 0.5, *,
                  depth: DepthEstimator | SignGeometrySource,
                  normals: NormalEstimator | None = None, models: Mapping[str, str | Path] | None = None,
-                 fallback: SignGeometrySource | None = None, fallback_below: float = 0.0) -> None:
+                 fallback: SignGeometrySource | None = None, fallback_below: float = 0.0,
+                 known_names: Iterable[str] = ()) -> None:
         """`models` may give the model paths by name ("det", "rec", "embedding"); otherwise they come from the
         config (det_model, rec_model, embedding_model) or, for the OCR models, the verified model folder.
         `fallback` measures the sign by geometry where the depth source cannot (no valid depth on it, no facade
         beside it) or measures it with a confidence under `fallback_below` and geometry does better. The config's
-        `fallback_reader`, when set, must be usable here: ModelError otherwise, before any model is loaded."""
+        `fallback_reader`, when set, must be usable here: ModelError otherwise, before any model is loaded.
+        `known_names`: the text of every POI the robot knows, so that matching weighs the words that tell them
+        apart."""
         cfg = perception_cfg
         self.fallback_reader = _fallback_reader(cfg.fallback_reader) if cfg.fallback_reader else None
         paths = dict(models or {})
@@ -92,7 +95,7 @@ class Perception:
         self.recognizer = TextRecognizer(onnx_session(paths["rec"], "text recognition model"))
         embedding = (EmbeddingModel(onnx_session(paths["embedding"], "embedding model", EMBEDDING_MODEL_HINT))
                      if "embedding" in paths else None)
-        self.matcher = PoiMatcher(accept_score, embedding, find_text=self._template_text)
+        self.matcher = PoiMatcher(accept_score, embedding, find_text=self._template_text, known_names=known_names)
 
     def observe(self, frame: Frame, poi: PoiSpec, *, thorough: bool = False) -> Sighting:
         """Find and measure `poi` in `frame`; `thorough` runs every detection scale on the whole frame, whatever

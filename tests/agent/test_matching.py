@@ -1,5 +1,6 @@
-"""POI matching: text normalisation, distractors rejected, local features explain the whole box, the paper's
-embedding cosine on a tiny real ONNX model."""
+"""POI matching: text normalisation, distractors rejected, parts of the sign kept as candidates, local features
+explain the whole box, the paper's embedding cosine on a tiny real ONNX model. Confusable names: test_confusable_names.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper
 
+from agent.config import AgentConfig
 from agent.perception.matching import EmbeddingModel, PoiMatcher, PoiSpec
 from agent.perception.measure import text_edge_heights
 from agent.perception.models import ModelError, onnx_session
@@ -99,6 +101,30 @@ def test_the_poi_is_accepted_and_its_distractors_rejected(street, with_templates
         assert scores[d].score < 0.5, (d, scores[d].breakdown)
     if with_templates:
         assert best.breakdown["features"] is not None and best.breakdown["features"] > 0.2
+
+
+@pytest.mark.parametrize("with_templates", [False, True])
+def test_a_part_of_the_sign_stays_a_candidate_another_signs_name_does_not(street, with_templates):
+    """'CAFE' may be Cafe Pascucci seen from too far: worth a closer look, not an accept. 'PARIS CROISSANT' is
+    another sign's whole name: its shared word does not make it a candidate for Paris Baguette."""
+    frame, boxes = street
+    approach = AgentConfig().approach_min_score
+    matcher = PoiMatcher(0.5)
+    for poi_text, colors, part, other in (("CAFE PASCUCCI", WHITE_ON_GREEN, "CAFE", "GS25"),
+                                          ("PARIS BAGUETTE", WHITE_ON_BLUE, "PARIS", "PARIS CROISSANT")):
+        poi = _poi(poi_text, poi_text, colors) if with_templates else PoiSpec(poi_text, poi_text.title())
+        matches = matcher.match(frame, boxes + [_part_of(boxes, poi_text, part)], poi)
+        parts = [m for m in matches if m.text == part]  # for CAFE also the corner cafe's own sign
+        assert parts and all(approach <= m.score < 0.5 for m in parts), [m.breakdown for m in parts]
+        assert _by_text(matches)[other].score < approach, _by_text(matches)[other].breakdown
+
+
+def _part_of(boxes: list[TextBox], text: str, part: str) -> TextBox:
+    """The left part of the box reading `text`, as a recogniser reads a sign cut by the image border."""
+    box = next(b for b in boxes if b.text == text)
+    q, share = box.quad, len(part) / len(text)
+    right_top, right_bottom = q[0] + share * (q[1] - q[0]), q[3] + share * (q[2] - q[3])
+    return TextBox(np.array([q[0], right_top, right_bottom, q[3]], np.float32), 0.9, 1.0, part, 0.9)
 
 
 def test_absent_poi_gives_no_match_but_a_best_candidate(street):

@@ -295,8 +295,9 @@ class _Worker:
 
             cfg = variant.robot_config(self.cfg)
             if self._setups:
-                sim = replace(next(iter(self._setups.values())), cfg=cfg,
-                              perception=make_perception(cfg, simulated=True))
+                first = next(iter(self._setups.values()))
+                sim = replace(first, cfg=cfg, perception=make_perception(
+                    cfg, simulated=True, known_names=[p.text for p in first.pois.values()]))
             else:
                 sim = SimSetup.build(cfg, self.world)
             if not variant.board_heights:
