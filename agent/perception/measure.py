@@ -90,7 +90,7 @@ def depth_from_facade(depth_m: np.ndarray, intrinsics: Intrinsics, quad: np.ndar
     """The facade line fitted to the depth beside the sign, and the z-depth where the ray through column `u` meets
     it (a sign sits flat on its facade). Raises FacadeError when there is no line or the ray runs along it."""
     points = facade_points(depth_m, intrinsics, quad)
-    facade = fit_facade_normal(points, tuple(points.mean(axis=0)) if len(points) else (1.0, 0.0))
+    facade = fit_facade_normal(points, (1.0, -(u - intrinsics.cx) / intrinsics.fx), sign_depth_known=False)
     facing = float(np.dot(facade.normal, (1.0, -(u - intrinsics.cx) / intrinsics.fx)))
     if facing > -1e-3:
         raise FacadeError("the sign's ray runs along the facade fitted beside it")

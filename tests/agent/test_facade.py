@@ -1,4 +1,4 @@
-"""Facade normal: RANSAC line fit on back-projected depth, and the optical-frame normal map rotated to top view.
+"""Facade normal: a line fit to back-projected depth, and the optical-frame normal map rotated to top view.
 
 Ground truth depth maps are built here from the scene geometry: a vertical plane through a top-view point P0 with
 unit normal n; the ray of image column u, direction (1, -(u - cx)/fx) in top view, meets it at
@@ -77,11 +77,11 @@ def test_too_little_depth_is_refused():
         fit_facade_normal(facade_points(depth, INTR, SIGN_QUAD), (8.0, 0.0))
 
 
-def test_points_that_fit_no_line_are_refused():
-    rng = np.random.default_rng(2)
+@pytest.mark.parametrize("seed", range(2, 8))
+def test_points_that_fit_no_line_have_no_confidence(seed):
+    rng = np.random.default_rng(seed)
     pts = np.stack([rng.uniform(5, 15, 60), rng.uniform(-5, 5, 60)], axis=1)
-    with pytest.raises(FacadeError):
-        fit_facade_normal(pts, (10.0, 0.0))
+    assert fit_facade_normal(pts, (10.0, 0.0)).confidence < 0.05  # far under the agent's doubtful 0.5
 
 
 # --- normals from an estimator -----------------------------------------------------------------------------------

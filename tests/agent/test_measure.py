@@ -186,11 +186,11 @@ def test_measurement_with_an_estimators_normals():
     assert m.details["normal_method"] == "estimator"
 
 
-def test_measurement_refuses_a_sign_without_depth_or_facade():
+def test_a_sign_without_depth_or_facade_is_refused_and_one_on_no_plane_doubted():
     frame, depth, sign, _ = _scene()
     box = _extended(sign.text_quad, 0.05, 6.0)
     with pytest.raises(MeasureError, match="no depth on the sign: 0 of .* and none beside it: only 0 facade depth"):
         measure_poi(frame, np.full_like(depth, np.nan), INTR, box)
+    # per-pixel random depth: its column medians make a noisy wall; measured, but doubtful (the agent looks again)
     scattered = np.random.default_rng(4).uniform(2, 30, depth.shape).astype(np.float32)
-    with pytest.raises(MeasureError, match="no facade normal"):
-        measure_poi(frame, scattered, INTR, box)
+    assert measure_poi(frame, scattered, INTR, box).normal_confidence < 0.5  # the agent's doubtful_normal_confidence
