@@ -57,6 +57,13 @@ class DepthConfig:
     # doubtfully leaves it to geometry: the vanishing lines, the board height, the ground line.
     fallback: Literal["none", "geometric"] = "none"
     fallback_below: float = spec(0.3, ge=0, le=1, doc="a measurement less confident than this falls back too")
+    # With the geometric fallback, a confident network measurement can be checked against geometry too: where their
+    # z-depths differ by more than this share, the network's scale is taken to be wrong and geometry's kept.
+    cross_check: float | None = spec(None, gt=0, le=10, doc="relative z-depth gap beyond which geometry overrides")
+
+    def __post_init__(self) -> None:
+        if self.cross_check is not None and self.fallback != "geometric":
+            raise invalid("cross_check", self.cross_check, "checks against geometry: set depth.fallback: geometric")
 
 
 @section

@@ -120,5 +120,5 @@ def make_perception(cfg: RobotConfig, *, simulated: bool, seed: int = 0, known_n
         fallback = GeometricDepth(cfg.camera.mount.z_m)
     return Perception(p, cfg.agent.accept_score, depth=make_depth_estimator(cfg, simulated=simulated, seed=seed),
                       normals=make_normal_estimator(cfg, simulated=simulated, seed=seed), models=models,
-                      fallback=fallback, fallback_below=cfg.depth.fallback_below,
+                      fallback=fallback, fallback_below=cfg.depth.fallback_below, cross_check=cfg.depth.cross_check,
                       known_names=[poi.text for poi in cfg.pois] if known_names is None else known_names)

@@ -10,6 +10,7 @@ the run's images.
 from __future__ import annotations
 
 import functools
+import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -65,11 +66,13 @@ class Perception:
                  depth: DepthEstimator | SignGeometrySource,
                  normals: NormalEstimator | None = None, models: Mapping[str, str | Path] | None = None,
                  fallback: SignGeometrySource | None = None, fallback_below: float = 0.0,
-                 known_names: Iterable[str] = ()) -> None:
+                 cross_check: float | None = None, known_names: Iterable[str] = ()) -> None:
         """`models` may give the model paths by name ("det", "rec", "embedding"); otherwise they come from the
         config (det_model, rec_model, embedding_model) or, for the OCR models, the verified model folder.
         `fallback` measures the sign by geometry where the depth source cannot (no valid depth on it, no facade
-        beside it) or measures it with a confidence under `fallback_below` and geometry does better. The config's
+        beside it) or measures it with a confidence under `fallback_below` and geometry does better; with
+        `cross_check`, a confident measurement whose z-depth geometry, confident too, puts more than that share
+        away is replaced by geometry's (a network's scale is what it gets wrong most). The config's
         `fallback_reader`, when set, must be usable here: ModelError otherwise, before any model is loaded.
         `known_names`: the text of every POI the robot knows, so that matching weighs the words that tell them
         apart."""
@@ -89,7 +92,7 @@ class Perception:
         self.accept_score = accept_score
         self.depth = depth
         self.normals = normals
-        self.fallback, self.fallback_below = fallback, fallback_below
+        self.fallback, self.fallback_below, self.cross_check = fallback, fallback_below, cross_check
         self.detector = TextDetector(onnx_session(paths["det"], "text detection model"), cfg.detection_threshold,
                                      cfg.box_threshold, cfg.min_text_height_px, cfg.multiscale)
         self.recognizer = TextRecognizer(onnx_session(paths["rec"], "text recognition model"))
@@ -163,7 +166,8 @@ class Perception:
             first, why = None, str(exc)
         else:
             if first.confidence >= self.fallback_below:
-                return first
+                return first if self.cross_check is None else self._cross_checked(first, frame, image, match, poi,
+                                                                                   clock)
             why = f"confidence {first.confidence:.2f} < {self.fallback_below:.2f}"
         try:
             second = self._measure_with(self.fallback, frame, image, match, poi, clock)
@@ -174,6 +178,21 @@ class Perception:
         if first is not None and first.confidence >= second.confidence:
             return first
         return replace(second, details={**second.details, "fell_back_from": f"{self.depth.name}: {why}"})
+
+    def _cross_checked(self, first: Measurement, frame: Frame, image: np.ndarray, match: PoiMatch, poi: PoiSpec,
+                       clock: "_Stopwatch") -> Measurement:
+        """`first` checked against geometry's z-depth: geometry's measurement where both are confident and their
+        depths are more than `cross_check` apart; `first` otherwise. `details.cross_check` says what was compared."""
+        try:
+            second = self._measure_with(self.fallback, frame, image, match, poi, clock)
+        except MeasureError as exc:
+            return replace(first, details={**first.details, "cross_check": f"no geometry to check against: {exc}"})
+        z1, z2 = first.observation.z_depth, second.observation.z_depth
+        check = {"z_depth_m": z1, "geometric_z_depth_m": z2, "geometric_confidence": second.confidence}
+        if abs(math.log(z1 / z2)) <= math.log1p(self.cross_check) or second.confidence < self.fallback_below:
+            return replace(first, details={**first.details, "cross_check": check})
+        return replace(second, details={**second.details, "cross_check": check, "fell_back_from":
+                                        f"{self.depth.name}: z-depth {z1:.2f} m, geometry's {z2:.2f} m"})
 
     def _measure_with(self, source: DepthEstimator | SignGeometrySource, frame: Frame, image: np.ndarray,
                       match: PoiMatch, poi: PoiSpec, clock: "_Stopwatch") -> Measurement:
