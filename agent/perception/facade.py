@@ -215,6 +215,8 @@ def _stretches(inliers: np.ndarray, start: int, max_gap: int) -> np.ndarray:
 
 
 def _walk(inliers: np.ndarray, max_gap: int) -> np.ndarray:
+    if inliers.shape[1] == 0:  # no points on this side of the sign (its box at the band's edge)
+        return inliers
     k = np.arange(inliers.shape[1])
     last_inlier = np.maximum.accumulate(np.where(inliers, k, -1), axis=1)
     beyond = (k - last_inlier) > max_gap

@@ -216,3 +216,13 @@ def test_a_sign_without_depth_takes_the_plane_either_side_of_it():
     depth[:, 361:] = recessed[:, 361:]  # the neighbour starts at the sign's right edge
     with pytest.raises(FacadeError, match="left and right of the sign"):
         fit_facade_normal(facade_points(depth, INTR, SIGN_QUAD), ray, sign_depth_known=False)
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_a_band_wholly_on_one_side_of_the_signs_ray_is_fitted(side):
+    """The sign at the image's edge: every point of its band lies on one side of its ray (a crash once)."""
+    depth, n_true = plane_depth((8.0, 0.0), 160.0)
+    points = facade_points(depth, INTR, SIGN_QUAD)
+    ray_y = side * (np.abs(points[:, 1]).max() + 1.0)  # a centre beyond every point, left or right
+    est = fit_facade_normal(points, (8.0, ray_y), sign_depth_known=False)
+    assert _error_deg(est.normal, n_true) < 0.5
