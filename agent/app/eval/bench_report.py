@@ -118,8 +118,7 @@ def outcome_truth(results: Sequence[Result]) -> dict[str, Any]:
     return {"done_there": sum(done), "done_not_there": len(done) - sum(done),
             "failed_there": sum(failed), "failed_not_there": len(failed) - sum(failed),
             "done_precision": percent(done),
-            "failed_there_share": percent([r["outcome"] != "done" and reached(r, STRICT_CRITERION)
-                                           for r in results])}
+            "failed_there_share": 100.0 * sum(failed) / len(results) if results else None}
 
 
 def collisions(results: Sequence[Result]) -> dict[str, int] | None:
