@@ -157,6 +157,9 @@ def test_pause_resume_and_stop_end_the_stream(robot):
     clock.sleep(0.02)
     _frame(link, 5)
     _sent(emu, link, bytes([STOP]))
+    # a frame already on the wire when the robot took STOP in is not a stream after it (seen once under load)
+    emu.wait_for(lambda e: e.mode == "off")
+    link.reset_input_buffer()
     clock.sleep(0.1)
     assert link.read(1) == b"" and emu.mode == "off"
 
