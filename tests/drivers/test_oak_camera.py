@@ -168,7 +168,7 @@ def test_without_depthai_the_message_names_the_extra(monkeypatch):
 def test_from_config():
     camera = OakCamera.from_config(OakCameraConfig(driver="oak", width=640, height=400, fps=15.0), stereo=False)
     assert (camera.width, camera.height, camera.fps, camera.stereo) == (640, 400, 15.0, False)
-    with pytest.raises(ValueError, match="fx"):  # the OAK reads its intrinsics from the device: no such key
+    with pytest.raises(TypeError, match="fx"):  # the OAK reads its intrinsics from the device: no such key
         OakCameraConfig(driver="oak", width=640, height=480, fx=1.0, fy=1.0, cx=1.0, cy=1.0)
 
 

@@ -184,7 +184,7 @@ def test_minimal_world_loads(tmp_path):
     ({"signs__0__width_m": 0.0}, "signs[0].width_m", "out of range"),
     ({"facades__0__texture": "bricks"}, "facades[0].texture", "did you mean 'brick'"),
     ({"signs__0__font": "FONT_HERSHEY_DUPLX"}, "signs[0].font", "did you mean 'FONT_HERSHEY_DUPLEX'"),
-    ({"facades__0__start": [1.0]}, "facades[0].start", "got 1 items"),
+    ({"facades__0__start": [1.0]}, "facades[0].start", "expected 2 items, got 1"),
     ({"signs__0__background_bgr": [0, 300, 0]}, "signs[0].background_bgr[1]", "out of range: expected a value ≤ 255"),
 ])
 def test_field_errors_name_the_key_and_say_what_is_expected(tmp_path, changes, key, message):
