@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal, Sequence
 import numpy as np
 
 from agent.kernel.config_error import MISSING, ConfigError, shown
+from configs import ROBOT_CONFIG_KEYS
 from agent.kernel.validation import build, check_kind, invalid, read_yaml, section, spec
 
 FacadeTexture = Literal["brick", "plaster", "glass"]
@@ -417,11 +418,6 @@ def optimal_viewpoint(sign: Sign, fy_px: float, image_height_px: int,
     n = sign.normal
     yaw = math.atan2(-n[1], -n[0])
     return sign.x_m + z * n[0], sign.y_m + z * n[1], yaw
-
-
-# The keys every robot config has (agent.config.RobotConfig, which the mocks may not import): a file with them and
-# no key of a world is a robot config given as a world.
-ROBOT_CONFIG_KEYS = ("name", "camera", "base")
 
 
 def load_world(path: str | Path) -> World:

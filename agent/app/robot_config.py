@@ -16,11 +16,12 @@ from typing import Any, Callable
 # The shipped configs are package data (configs/__init__.py): found in a checkout and an installed wheel alike.
 # Named here too, beside the loader, for its callers.
 from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD, ROBOT_CONFIG_DIR, WORLD_DIR  # noqa: F401
+from configs import WORLD_FILE_KEYS
 from agent.app.devices import BASE_DRIVERS, CAMERA_DRIVERS
 from agent.config import DepthConfig, RobotConfig
 from agent.kernel.camera_config import PinholeCameraConfig
 from agent.kernel.config_error import MISSING, ConfigError, display_path
-from agent.kernel.validation import (build, check_kind, choice_of, invalid, read_yaml, required_keys, schema_of,
+from agent.kernel.validation import (build, check_kind, choice_of, invalid, read_yaml, schema_of,
                                      section)
 from agent.perception.model_files import MODEL_FILES, model_folder
 from agent.perception.model_hints import DEPTH_MODEL_HINT, EMBEDDING_MODEL_HINT, NORMAL_MODEL_HINT, OCR_MODEL_HINT
@@ -30,7 +31,6 @@ from agent.perception.tesseract_reader import (LANGUAGE_FOR_SCRIPT, TesseractSet
 from agent.perception.text_normalize import canonical_text
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
 from mocks.sim_perception_config import SimDepthErrorConfig
-from mocks.world import World
 
 
 
@@ -65,7 +65,7 @@ def load_robot_config(path: str | Path) -> RobotConfigFile:
     """Load and validate one robot config. Raises ConfigError naming file, key and value of every mistake."""
     path = Path(path)
     data = read_yaml(path)
-    check_kind(data, str(path), RobotConfigFile, "a robot config", {"a world file": required_keys(World)})
+    check_kind(data, str(path), RobotConfigFile, "a robot config", {"a world file": WORLD_FILE_KEYS})
     if isinstance(data, dict) and "source" in data:
         raise ConfigError(str(path), "source", data["source"], "unknown key (the loader sets it to the file)")
     cfg = build(RobotConfigFile, {**data, "source": str(path)} if isinstance(data, dict) else data, str(path))

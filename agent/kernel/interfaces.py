@@ -11,11 +11,13 @@ Conventions (REP 103 / OpenCV):
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-import numpy as np
+if TYPE_CHECKING:  # arrays pass through; `gope config check` imports these ports and must not load numpy
+    import numpy as np
 
 
 @dataclass(frozen=True)
@@ -30,16 +32,18 @@ class Intrinsics:
     cy: float
 
     def matrix(self) -> np.ndarray:
+        import numpy as np
+
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     @property
     def horizontal_fov_rad(self) -> float:
-        return 2.0 * float(np.arctan2(self.width / 2.0, self.fx))
+        return 2.0 * math.atan2(self.width / 2.0, self.fx)
 
     @staticmethod
     def from_fov(width: int, height: int, horizontal_fov_rad: float) -> "Intrinsics":
         """Square pixels, principal point at the image centre."""
-        f = (width / 2.0) / float(np.tan(horizontal_fov_rad / 2.0))
+        f = (width / 2.0) / math.tan(horizontal_fov_rad / 2.0)
         return Intrinsics(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0)
 
 

@@ -4,7 +4,7 @@ The pipeline hands it the boxes the main recogniser read empty or doubtfully (`p
 a frame's crops go to one `tesseract` process (its language model loads once), written as PPM images into a
 temporary folder and named in a list file; each is read as one text line (`--psm 7`) by the LSTM engine only
 (`--oem 1`), so a language's LSTM unicharset is the whole of what it can read. A read's confidence is Tesseract's
-word confidence averaged over the characters, in [0, 1]. Standard library and numpy only: `gope config check`
+word confidence averaged over the characters, in [0, 1]. Standard library only: `gope config check`
 uses the checks here without the perception stack.
 """
 
@@ -18,8 +18,10 @@ import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # crops are only passed through: `gope config check` imports this module without numpy
+    import numpy as np
 
 TESSDATA_LSTM, TESSDATA_LSTM_UNICHARSET = 17, 21  # tessdatamanager.h: TessdataType, the components of a file
 # A unicharset's first entries are Tesseract's own markers, not characters (unicharset.h: kSpecialUnicharCodes;
@@ -157,10 +159,10 @@ class TesseractReader:
 
 def _ppm(crop: np.ndarray) -> bytes:
     """A BGR uint8 image as a binary PPM (RGB), which Tesseract reads as it is."""
-    if crop.ndim != 3 or crop.shape[2] != 3 or crop.dtype != np.uint8:
+    if crop.ndim != 3 or crop.shape[2] != 3 or crop.dtype != "uint8":
         raise ValueError(f"a text crop must be H x W x 3 uint8 BGR, got shape {crop.shape} dtype {crop.dtype}")
     h, w = crop.shape[:2]
-    return b"P6\n%d %d\n255\n" % (w, h) + np.ascontiguousarray(crop[:, :, ::-1]).tobytes()
+    return b"P6\n%d %d\n255\n" % (w, h) + crop[:, :, ::-1].tobytes()  # tobytes copies in C order
 
 
 def _reads(tsv: str, pages: int) -> list[tuple[str, float]]:

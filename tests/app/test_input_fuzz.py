@@ -44,6 +44,7 @@ from agent.app.robot_config import (DEFAULT_ROBOT_CONFIG, ROBOT_CONFIG_DIR, WORL
 from agent.kernel.config_error import MISSING, ConfigError
 from agent.kernel.validation import check_kind, required_keys, schema_of
 from agent.kernel.yaml_input import MAX_DEPTH, load_yaml
+from configs import ROBOT_CONFIG_KEYS, WORLD_FILE_KEYS
 from mocks.world import World, load_world, world_from_data
 
 REPO = Path(__file__).resolve().parents[2]
@@ -113,7 +114,7 @@ def _allows_one(schema: dict, alt: dict, value: Any) -> bool:
     if value is None or isinstance(value, bool):
         return kind == ("null" if value is None else "boolean")
     if isinstance(value, (int, float)):
-        # JSON has no NaN or infinity, and pydantic (strict) reads a whole number written 1e300 as a float
+        # JSON has no NaN or infinity; a whole number is a number
         if isinstance(value, float) and not math.isfinite(value):
             return False
         if kind not in ("number", "integer") or (kind == "integer" and not isinstance(value, int)):
@@ -548,7 +549,12 @@ def test_a_robot_config_given_as_a_world_is_named_as_such():
 
 def check_robot_config_kind(file: Path) -> None:
     """The call load_robot_config is to make once it has read the file."""
-    check_kind(load_yaml(file), str(file), RobotConfigFile, "a robot config", {"a world file": required_keys(World)})
+    check_kind(load_yaml(file), str(file), RobotConfigFile, "a robot config", {"a world file": WORLD_FILE_KEYS})
+
+
+def test_the_keys_that_name_a_kind_of_file_are_its_required_keys():
+    assert set(WORLD_FILE_KEYS) == required_keys(World)
+    assert set(ROBOT_CONFIG_KEYS) == required_keys(RobotConfigFile)
 
 
 @pytest.mark.parametrize("file", WORLDS, ids=lambda f: f.name)

@@ -1,5 +1,6 @@
-"""`gope --help` and `gope plan` answer at once: they import neither the config engine (pydantic) nor the
-perception stack. Asserted on what is imported, not on a time, so a loaded machine cannot make it flaky."""
+"""`gope --help` and `gope plan` answer at once: they import neither the config engine nor numpy nor the
+perception stack; `gope config check` reads a config without numpy. Asserted on what is imported, not on a time,
+so a loaded machine cannot make it flaky."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-HEAVY = ("pydantic", "cv2", "onnxruntime", "mcap", "yaml")
+HEAVY = ("numpy", "cv2", "onnxruntime", "mcap", "yaml")
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["dry-run", "--help"],
@@ -31,11 +32,11 @@ def test_help_and_plan_import_nothing_heavy(argv):
     assert json.loads(done.stdout.splitlines()[-1]) == []
 
 
-def test_config_check_reads_a_config_without_opencv_or_onnxruntime():
+def test_config_check_reads_a_config_without_numpy_opencv_or_onnxruntime():
     probe = ("import json, sys\n"
              "from agent.app.cli import main\n"
              "main(['config', 'check', 'configs/robots/turtlebot3_burger.yaml'])\n"
-             "print(json.dumps(sorted(m for m in ('cv2', 'onnxruntime', 'mcap') if m in sys.modules)))\n")
+             "print(json.dumps(sorted(m for m in ('numpy', 'cv2', 'onnxruntime', 'mcap') if m in sys.modules)))\n")
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60,
                           cwd=Path(__file__).resolve().parents[2])
     assert done.returncode == 0, done.stderr
