@@ -9,16 +9,18 @@ Builders and probes import their driver lazily: `gope config check` never loads 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
-from agent.kernel.clock import Clock
 from drivers.bases.create2_config import Create2BaseConfig
 from drivers.bases.dynamixel_config import DynamixelBaseConfig
-from agent.kernel.interfaces import Camera, DeviceError, DifferentialBase
 from drivers.cameras.oak_config import OakCameraConfig
 from drivers.cameras.opencv_config import OpenCVCameraConfig
 from mocks.mock_base_config import MockBaseConfig
 from mocks.mock_camera_config import SimCameraConfig
+
+if TYPE_CHECKING:  # (the ports are imported with the drivers, when one is built or probed)
+    from agent.kernel.clock import Clock
+    from agent.kernel.interfaces import Camera, DifferentialBase
 
 PROBE_IDS = range(0, 10)  # pinged besides the configured ids: finds servos whose id was never changed or mixed up
 
@@ -40,6 +42,7 @@ def _build_dynamixel(cfg: DynamixelBaseConfig, clock: Clock | None) -> Different
 
 
 def _probe_dynamixel(cfg: DynamixelBaseConfig) -> dict[str, Any]:
+    from agent.kernel.interfaces import DeviceError
     from drivers.bases.dynamixel import probe
 
     expected = {cfg.left_id, cfg.right_id}
@@ -61,6 +64,7 @@ def _build_create2(cfg: Create2BaseConfig, clock: Clock | None) -> DifferentialB
 
 
 def _probe_create2(cfg: Create2BaseConfig) -> dict[str, Any]:
+    from agent.kernel.interfaces import DeviceError
     from drivers.bases.create2 import probe
 
     try:

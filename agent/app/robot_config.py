@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 # The shipped configs are package data (configs/__init__.py): found in a checkout and an installed wheel alike.
 # Named here too, beside the loader, for its callers.
@@ -25,13 +25,13 @@ from agent.kernel.validation import (build, check_kind, choice_of, invalid, read
                                      section)
 from agent.perception.model_files import MODEL_FILES, model_folder
 from agent.perception.model_hints import DEPTH_MODEL_HINT, EMBEDDING_MODEL_HINT, NORMAL_MODEL_HINT, OCR_MODEL_HINT
-from agent.perception.scripts import ctc_dictionary, known_characters, unread_characters
-from agent.perception.tesseract_reader import (LANGUAGE_FOR_SCRIPT, TesseractSetup, find_tesseract,
-                                              language_dictionary, unavailable)
+from agent.perception.scripts import LANGUAGE_FOR_SCRIPT, ctc_dictionary, known_characters, unread_characters
 from agent.perception.text_normalize import canonical_text
 from drivers.bases.create2_config import MAX_RATE_HZ as CREATE2_MAX_RATE_HZ
 from mocks.sim_perception_config import SimDepthErrorConfig
 
+if TYPE_CHECKING:
+    from agent.perception.tesseract_reader import TesseractSetup
 
 
 @section
@@ -114,8 +114,12 @@ def check_robot_config(path: str | Path, warn: Callable[[str], None] | None = No
         elif model and not cfg.resolve(model).is_file():
             problems.append(ConfigError(str(path), key, model,
                                         f"no file at {display_path(cfg.resolve(model))}; {hint}"))
-    setup = find_tesseract() if p.fallback_reader else None
-    problem = unavailable(setup, p.fallback_reader.languages) if p.fallback_reader else None
+    setup = problem = None
+    if p.fallback_reader:  # Tesseract's module (subprocess, tempfile) loads for a config that uses it only: a check
+        from agent.perception.tesseract_reader import find_tesseract, unavailable  # stays fast
+
+        setup = find_tesseract()
+        problem = unavailable(setup, p.fallback_reader.languages)
     if problem:
         problems.append(ConfigError(str(path), "perception.fallback_reader.languages",
                                     list(p.fallback_reader.languages), problem))
@@ -145,6 +149,8 @@ def _unreadable_poi_texts(cfg: RobotConfigFile, path: str, setup: TesseractSetup
         return []
     readers = rec.name
     if p.fallback_reader and setup is not None:
+        from agent.perception.tesseract_reader import language_dictionary  # (loaded with `setup`)
+
         dictionary += [c for language in p.fallback_reader.languages
                        for c in language_dictionary(setup.traineddata(language))]
         readers += f", tesseract {'+'.join(p.fallback_reader.languages)}"

@@ -21,7 +21,7 @@ import operator
 import types
 import typing
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, NamedTuple
 
 from agent.kernel.config_error import MISSING, ConfigError, shown
 from agent.kernel.yaml_input import load_yaml
@@ -33,8 +33,7 @@ _BAD = object()
 _SPEC = "gope.spec"
 
 
-@dataclasses.dataclass(frozen=True)
-class Spec:
+class Spec(NamedTuple):  # (a NamedTuple, like the two below: building a dataclass costs `config check` a ms)
     """What `spec` adds to a field: numeric bounds and a short description."""
 
     ge: float | None = None
@@ -44,8 +43,7 @@ class Spec:
     doc: str = ""
 
 
-@dataclasses.dataclass(frozen=True)
-class _Choice:
+class _Choice(NamedTuple):
     """Marks a `choice_of` union: the member is picked by the value of `key`."""
 
     key: str
@@ -186,8 +184,7 @@ def build(cls: Any, data: Any, source: str) -> Any:
 
 # --- the fields of a section ----------------------------------------------------------------------------------
 
-@dataclasses.dataclass(frozen=True)
-class _Field:
+class _Field(NamedTuple):
     type: Any
     spec: Spec | None
     required: bool

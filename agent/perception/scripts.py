@@ -20,6 +20,10 @@ from agent.perception.text_normalize import canonical_text
 
 CHARACTER_KEY = "character"  # a PP-OCR recognition model's metadata entry: its characters, one a line
 
+# The Tesseract language that reads a script the main recogniser lacks, for a message's example.
+LANGUAGE_FOR_SCRIPT = {"Hangul": "kor", "Hiragana": "jpn", "Katakana": "jpn", "Cyrillic": "rus", "Greek": "ell",
+                       "Arabic": "ara", "Hebrew": "heb", "Thai": "tha", "Devanagari": "hin"}
+
 # Unicode names whose first word(s) are not the script's name, or that split one script as a reader sees it: a
 # recogniser that knows a few Hangul letters (jamo) still cannot read a sign written in syllables.
 _SCRIPT_BY_PREFIX = (("DIGIT", "Digits"), ("CJK", "Han"), ("IDEOGRAPHIC", "Han"), ("HANGUL SYLLABLE", "Hangul"),

@@ -64,11 +64,6 @@ def find_tesseract() -> TesseractSetup | None:
     return None
 
 
-# The Tesseract language that reads a script the main recogniser lacks, for a message's example.
-LANGUAGE_FOR_SCRIPT = {"Hangul": "kor", "Hiragana": "jpn", "Katakana": "jpn", "Cyrillic": "rus", "Greek": "ell",
-                       "Arabic": "ara", "Hebrew": "heb", "Thai": "tha", "Devanagari": "hin"}
-
-
 def install_hint(languages: tuple[str, ...] | list[str], binary: bool = True) -> str:
     """The Debian command that installs these languages' data, and the program itself when `binary`."""
     packages = (["tesseract-ocr"] if binary else []) + [f"tesseract-ocr-{l.lower().replace('_', '-')}"
