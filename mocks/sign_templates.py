@@ -16,7 +16,7 @@ import numpy as np
 
 from agent.kernel.interfaces import Intrinsics
 from mocks.disk_cache import cache_path, load_arrays, store_arrays
-from mocks.renderer import Renderer
+from mocks.renderer import Renderer, SignView
 from mocks.world import World, optimal_distance_m
 
 MIN_VISIBLE_FRACTION = 0.95
@@ -30,7 +30,8 @@ def sign_templates(world: World, renderer_or_intrinsics: Renderer | Intrinsics, 
 
     `distance_m` defaults to the optimal distance (the sign at 10% of the image height); the camera height to the
     sign centre's, so the sign is seen straight on vertically. Each crop is the bounding box of the sign's image
-    quad plus `margin_px`. Raises ValueError if the sign is not (almost) fully in view from some angle.
+    quad plus `margin_px`, except for lettering without a board: its top and bottom are the sign's own at its
+    centre's column (see `_sign_rows`). Raises ValueError if the sign is not (almost) fully in view from some angle.
     """
     k = (renderer_or_intrinsics.intrinsics if isinstance(renderer_or_intrinsics, Renderer)
          else renderer_or_intrinsics)
@@ -52,11 +53,29 @@ def sign_templates(world: World, renderer_or_intrinsics: Renderer | Intrinsics, 
             raise ValueError(f"sign {sign_name!r} is only {seen:.0%} visible from {angle} deg at {distance:.2f} m "
                              f"(camera at {x:.2f}, {y:.2f}); choose other angles or a shorter distance")
         x0 = max(0, int(math.floor(view.quad[:, 0].min())) - margin_px)
-        y0 = max(0, int(math.floor(view.quad[:, 1].min())) - margin_px)
         x1 = min(k.width, int(math.ceil(view.quad[:, 0].max())) + 1 + margin_px)
-        y1 = min(k.height, int(math.ceil(view.quad[:, 1].max())) + 1 + margin_px)
+        if sign.board:
+            y0 = max(0, int(math.floor(view.quad[:, 1].min())) - margin_px)
+            y1 = min(k.height, int(math.ceil(view.quad[:, 1].max())) + 1 + margin_px)
+        else:
+            y0, y1 = _sign_rows(view, sign.height_m, k)
         crops.append(render.color[y0:y1, x0:x1].copy())
     return crops
+
+
+def _sign_rows(view: SignView, height_m: float, k: Intrinsics) -> tuple[int, int]:
+    """The rows (first, end) a crop spans so that its top and bottom are the sign's at the column of its centre,
+    to the nearest row. Lettering without a board shows no edge of the sign, so the agent takes a template's own
+    edges for the sign's (agent.perception.measure.sign_to_text_ratio): a margin, or the taller near end of a
+    sign seen at an angle, would make the sign look taller than it is (by 12 to 30 % in arcade_sim). The sign is
+    vertical, so along that column it is `fy * height / z` tall, z the centre's z-depth."""
+    half = k.fy * height_m / view.center_z_depth_m / 2
+    top = view.center_px[1] - half  # pixel centres at integers: row r spans r - 0.5 .. r + 0.5
+    y0 = int(round(top + 0.5))
+    y1 = y0 + int(round(2 * half))
+    if y0 < 0 or y1 > k.height:
+        raise ValueError(f"sign {view.name!r}: its rows {y0}..{y1} are not all in the image")
+    return y0, y1
 
 
 def _sign_on_its_facade(world: World, facade: str) -> World:

@@ -163,17 +163,22 @@ def _edge_heights(extents: list[tuple[float, np.ndarray, np.ndarray]]) -> tuple[
 
 
 def sign_to_text_ratio(template: np.ndarray, text_quad: np.ndarray) -> float | None:
-    """A template's sign height over its text height (median over the text's strips), or None when unknown.
+    """A template's sign height over its text height, or None when unknown.
 
-    Above and below the text, in each strip's columns, the sign's edge is the outermost strong horizontal edge
-    (the change from the sign, or its border, to what is around it); where there is none the template's own edge
-    is the sign's (a template cropped exactly to the sign; a border cut by the crop's edge is then not counted,
-    so a template wants a few pixels of surround)."""
+    Both are taken as `measure_poi` takes the text's in a view (`_edge_heights`: a line through the strips'
+    heights along the box, at its middle), so the text's part of the ratio is the same statistic as the one it
+    scales: a text whose strips differ (a capital, an i's dot, the gap between two words) does not weigh one way
+    in the template and another in the view (a median of per-strip ratios here and a line there differed by 13 %
+    on mixed-case signs). Above and below the text, in each strip's columns, the sign's edge is the outermost
+    strong horizontal edge (the change from the sign, or its border, to what is around it); where there is none
+    the template's own edge is the sign's (a template cropped exactly to the sign, as lettering without a board is;
+    a border cut by the crop's edge is then not counted, so a board's template wants a few pixels of surround)."""
     gray = cv2.cvtColor(template, cv2.COLOR_BGR2GRAY).astype(np.float32)
     h, w = gray.shape
     step = np.abs(np.diff(gray, axis=0))  # step[i]: between rows i and i + 1
-    ratios = []
-    for _, top, bottom in text_extents(template, text_quad):
+    text = text_extents(template, text_quad)
+    sign = []
+    for along, top, bottom in text:
         text_h = float(bottom[1] - top[1])
         x0 = int(np.clip(round(top[0] - STRIP_HALF_WIDTH_PX), 0, w - 1))
         x1 = int(np.clip(round(top[0] + STRIP_HALF_WIDTH_PX) + 1, x0 + 1, w))
@@ -187,8 +192,10 @@ def sign_to_text_ratio(template: np.ndarray, text_quad: np.ndarray) -> float | N
         sign_bottom = _outermost_edge(below, from_end=True)
         sign_bottom = float(h) if sign_bottom is None else below_start + sign_bottom + 1.0
         if text_h > 0 and sign_bottom - sign_top > text_h:
-            ratios.append((sign_bottom - sign_top) / text_h)
-    return float(np.median(ratios)) if ratios else None
+            sign.append((along, np.array([top[0], sign_top]), np.array([top[0], sign_bottom])))
+    if not sign:
+        return None
+    return float(np.mean(_edge_heights(sign)) / np.mean(_edge_heights(text)))
 
 
 def _outermost_edge(profile: np.ndarray, from_end: bool) -> int | None:

@@ -112,11 +112,13 @@ def test_small_text_height_is_the_ink_not_the_box(ink_px):
     assert np.linalg.norm(box[3] - box[0]) > 1.4 * truth
 
 
+@pytest.mark.parametrize("text", ["HUGH GIMBAP", "Cinema", "happy yoga", "Morning Bakery"])
 @pytest.mark.parametrize("border, margin", [(False, 0), (True, 2), (True, 3), (False, 4)])
-def test_sign_height_over_text_height_in_a_template(border, margin):
+def test_sign_height_over_text_height_in_a_template(border, margin, text):
     """With or without a border in the text colour, cropped exactly or with some facade around it, the ratio times
-    the text's measured height is the sign's height."""
-    panel, ink_box = sign_panel("HUGH GIMBAP", text_height_px=24, color=(30, 140, 240), ink=(20, 20, 20))
+    the text's measured height is the sign's height; also for mixed- and lower-case texts, whose strips differ in
+    height (a capital, an i's dot, a descender, the gap between words)."""
+    panel, ink_box = sign_panel(text, text_height_px=24, color=(30, 140, 240), ink=(20, 20, 20))
     if border:
         cv2.rectangle(panel, (1, 1), (panel.shape[1] - 2, panel.shape[0] - 2), (20, 20, 20), 2)
     template = cv2.copyMakeBorder(panel, margin, margin, margin, margin, cv2.BORDER_CONSTANT, value=(90, 95, 100))
