@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 from agent.depth_source import DepthSource
-from agent.geometry import Method
+from agent.plan_method import Method
 from agent.kernel.camera_config import CameraConfig
 from agent.kernel.config_error import MISSING, shown
 from agent.kernel.validation import invalid, section, spec

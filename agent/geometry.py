@@ -15,15 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 from agent.kernel.poses import rotate, wrap_angle
+from agent.plan_method import METHODS, Method
 
 if TYPE_CHECKING:  # pure math: `gope plan` must not pay for the config engine
     from agent.kernel.camera_config import Mount
-
-Method = Literal["exact", "paper"]
-METHODS: tuple[str, ...] = ("exact", "paper")
 
 # A normal within this of unit length is normalised (rounding, float32 averages); anything further is refused,
 # because a non-unit vector means the caller forgot to normalise an average or passed something else.

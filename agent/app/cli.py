@@ -417,6 +417,7 @@ def _out_option(parser: argparse.ArgumentParser, default: Path, what: str) -> No
 
 def build_parser() -> argparse.ArgumentParser:
     from agent.depth_source import DEPTH_SOURCES
+    from agent.plan_method import METHODS
     from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
 
     p = _Parser(
@@ -450,7 +451,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="z-depth at the image centre, metres (needed by --method paper)")
     pl.add_argument("--optimal-ratio", type=float, default=0.10, help="optimal height ratio (default 0.10)")
     pl.add_argument("--mount", metavar="X,Y,YAW_DEG", help="camera pose on the base (metres, degrees)")
-    pl.add_argument("--method", choices=("exact", "paper"), default="exact",
+    pl.add_argument("--method", choices=METHODS, default="exact",
                     help="exact SE(2) geometry or the paper's equations (default exact)")
     pl.add_argument("--no-centre", action="store_true", help="plan without the centring turn")
     _json_option(pl)
@@ -489,7 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="true start pose of the robot (default: a seeded pose of the world's start grid)")
     d.add_argument("--depth", choices=DEPTH_SOURCES, default=None,
                    help="override the config's depth source")
-    d.add_argument("--method", choices=("exact", "paper"), default=None, help="override the planning method")
+    d.add_argument("--method", choices=METHODS, default=None, help="override the planning method")
     d.add_argument("--base", choices=("sim", "dynamixel", "create2"), default=None,
                    help="the base to dry-run on (default: the config's). sim: the mock base, faster than real time; "
                         "dynamixel / create2: hardware in the loop, the real driver and executor on a byte-level "
@@ -589,7 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
     bv = bsub.add_parser("viewpoint", help="reproduce the paper's evaluation on the simulated street")
     _world_option(bv, DEFAULT_WORLD)
     _robot_config_option(bv, DEFAULT_ROBOT_CONFIG)
-    bv.add_argument("--method", choices=("exact", "paper", "both"), default="both",
+    bv.add_argument("--method", choices=(*METHODS, "both"), default="both",
                     help="planner to run; both = the paper's method beside ours (default both)")
     bv.add_argument("--depth", choices=DEPTH_SOURCES, default=None,
                     help="one depth source (default: the paper-versus-ours set)")

@@ -8,8 +8,7 @@ Builders and probes import their driver lazily: `gope config check` never loads 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any, Callable, NamedTuple
 
 from drivers.bases.create2_config import Create2BaseConfig
 from drivers.bases.dynamixel_config import DynamixelBaseConfig
@@ -25,8 +24,7 @@ if TYPE_CHECKING:  # (the ports are imported with the drivers, when one is built
 PROBE_IDS = range(0, 10)  # pinged besides the configured ids: finds servos whose id was never changed or mixed up
 
 
-@dataclass(frozen=True)
-class BaseDriver:
+class BaseDriver(NamedTuple):
     config: type
     build: Callable[[Any, Clock | None], DifferentialBase] | None  # None: runs only inside the simulator
     probe: Callable[[Any], dict[str, Any]] | None  # looks, never moves
@@ -93,8 +91,7 @@ BASE_DRIVERS: dict[str, BaseDriver] = {
 }
 
 
-@dataclass(frozen=True)
-class CameraDriver:
+class CameraDriver(NamedTuple):
     config: type
     build: Callable[[Any, Any], Camera] | None  # (camera section, robot config) -> driver; None: simulator only
 

@@ -7,9 +7,8 @@ address 98 on the X-series; address 546 is the Bus Watchdog of the DYNAMIXEL-P s
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Mapping
+from typing import Mapping, NamedTuple
 
 # --- Protocol 2.0 framing -----------------------------------------------------------------------------------------
 HEADER = bytes((0xFF, 0xFF, 0xFD, 0x00))
@@ -57,8 +56,7 @@ RAM_START = 64  # addresses below are EEPROM: writable only while Torque Enable 
 CONTROL_TABLE_SIZE = 147
 
 
-@dataclass(frozen=True)
-class Register:
+class Register(NamedTuple):  # (records, not dataclasses: `gope config check` reads this table)
     address: int
     size: int  # bytes, little-endian
     writable: bool
@@ -120,12 +118,11 @@ WHEEL_BLOCK_ADDRESS = 128
 WHEEL_BLOCK_SIZE = 8
 
 
-@dataclass(frozen=True)
-class ServoModel:
+class ServoModel(NamedTuple):
     name: str
     model_number: int
     registers: Mapping[str, Register]
-    factory_values: Mapping[str, int] = field(default_factory=dict)  # registers that are not 0 out of the box
+    factory_values: Mapping[str, int] = MappingProxyType({})  # registers that are not 0 out of the box
 
     @property
     def velocity_limit(self) -> int:
