@@ -217,7 +217,24 @@ def _credit(x: str, y: str) -> float:
 
 def _alignment(a: str, b: str) -> tuple[tuple[int | None, int | None], ...]:
     """A least-cost alignment of `a` (the name) and `b` (the read): (i, j) pairs, i or j None where a character
-    has no counterpart. Costs: 1 to leave a character unpaired, 2 x (1 - credit) to pair two (0, 1 or 2)."""
+    has no counterpart. Costs: 1 to leave a character unpaired, 2 x (1 - credit) to pair two (0, 1 or 2). Of the
+    alignment that pairs the read's characters as late as it can and the one that pairs them as early, the one
+    leaving the name's unseen characters in fewer runs: a letter the read ends on may also start the next word of
+    the name ("happy" is HAPPY of "happy yoga" with YOGA unseen, not HAPP and the Y of YOGA)."""
+    late = _least_cost_alignment(a, b)
+    early = tuple((None if i is None else len(a) - 1 - i, None if j is None else len(b) - 1 - j)
+                  for i, j in reversed(_least_cost_alignment(a[::-1], b[::-1])))
+    return min((late, early), key=_unseen_runs)
+
+
+def _unseen_runs(alignment: tuple[tuple[int | None, int | None], ...]) -> int:
+    """How many runs of consecutive name characters an alignment leaves unpaired."""
+    unseen = [j is None for i, j in alignment if i is not None]
+    return sum(u and (k == 0 or not unseen[k - 1]) for k, u in enumerate(unseen))
+
+
+def _least_cost_alignment(a: str, b: str) -> tuple[tuple[int | None, int | None], ...]:
+    """A least-cost alignment (see `_alignment`), pairing `b`'s characters as late as it can among equal costs."""
     pair_cost = [[round(2 * (1 - _credit(x, y))) for y in b] for x in a]
     cost = [list(range(len(b) + 1))]
     for i, row_cost in enumerate(pair_cost, 1):  # Levenshtein's recurrence, unrolled: this runs for every box read

@@ -6,6 +6,11 @@ Crops are recognised in batches sorted by width, each batch padded to its widest
 into padding. The output is decoded greedily: best class per time step, repeats collapsed, blanks dropped.
 The character set is read from the model's own metadata (key "character"); class 0 is the CTC blank and the last
 class a space, as PP-OCR models are exported.
+
+A sign seen obliquely is foreshortened along its text line, which the rectangle a detector gives does not undo: at
+60-70° off its normal its letters come out a third to a half as wide as tall, and the model, which emits one time
+step per 8 input columns and was trained on letters of about their natural width, reads a few of them or none. So
+each crop is also read stretched to STRETCH times its width, and the more confident of the two reads is kept.
 """
 
 from __future__ import annotations
@@ -26,6 +31,10 @@ MIN_WIDTH = 16          # pixels at INPUT_HEIGHT; narrower crops are padded to t
 MAX_WIDTH = 960         # pixels at INPUT_HEIGHT (an aspect of 20); longer lines are squeezed to fit
 BATCH_SIZE = 8
 MAX_PADDING = 0.15      # share of a batch's input that may be padding
+# Each crop is read at its own aspect and this much wider. In 350 rendered views of each street (the search's fast
+# pass), 1.5 x has the matcher accept 16 more of its reads of POI signs (423 -> 439), all seen 43-72° off their
+# normal, none fewer, and still none of another sign; recognition takes a few percent of perception's time.
+STRETCH = 1.5
 
 
 class TextRecognizer:
@@ -42,18 +51,27 @@ class TextRecognizer:
         self.characters = ["<blank>"] + meta[CHARACTER_KEY].splitlines() + [" "]
 
     def recognize(self, image: np.ndarray, boxes: list[TextBox]) -> list[TextBox]:
-        """The boxes with `text` and `text_score` (mean per-character probability, 0 when nothing was read)."""
+        """The boxes with `text` and `text_score` (mean per-character probability, 0 when nothing was read): of the
+        reads at the crop's own aspect and stretched by STRETCH, the more confident (ties: its own aspect)."""
         crops = [rectified_crop(image, b.quad) for b in boxes]
         widths = [input_width(c) for c in crops]
-        results: list[tuple[str, float]] = [("", 0.0)] * len(boxes)
-        for idx in width_batches(widths, self.batch_size):
-            batch_width = max(widths[i] for i in idx)
+        # (crop, input width) of every read: each crop at its own aspect first, then stretched where that widens it
+        jobs = list(enumerate(widths)) + [(i, wide) for i, w in enumerate(widths)
+                                          if (wide := min(MAX_WIDTH, math.ceil(w * STRETCH))) > w]
+        reads: list[tuple[str, float]] = [("", 0.0)] * len(jobs)
+        for idx in width_batches([w for _, w in jobs], self.batch_size):
+            batch_width = max(jobs[k][1] for k in idx)
             batch = np.zeros((len(idx), 3, INPUT_HEIGHT, batch_width), np.float32)
-            for row, i in enumerate(idx):
-                batch[row, :, :, :widths[i]] = normalised(crops[i], widths[i])
+            for row, k in enumerate(idx):
+                i, width = jobs[k]
+                batch[row, :, :, :width] = normalised(crops[i], width)
             probs = self.session.run(None, {self.input_name: batch})[0]
-            for row, i in enumerate(idx):
-                results[i] = self.decode(probs[row])
+            for row, k in enumerate(idx):
+                reads[k] = self.decode(probs[row])
+        results = reads[:len(boxes)]
+        for (i, _), read in zip(jobs[len(boxes):], reads[len(boxes):]):
+            if read[1] > results[i][1]:
+                results[i] = read
         return [replace(b, text=t, text_score=s) for b, (t, s) in zip(boxes, results)]
 
     def decode(self, probs: np.ndarray) -> tuple[str, float]:

@@ -10,7 +10,7 @@ import pytest
 from onnx import TensorProto, helper
 
 from agent.config import AgentConfig
-from agent.perception.matching import EmbeddingModel, PoiMatcher, PoiSpec
+from agent.perception.matching import EmbeddingModel, PoiMatcher, PoiSpec, text_evidence
 from agent.perception.measure import text_edge_heights
 from agent.perception.models import ModelError, onnx_session
 from agent.perception.text_detection import TextBox
@@ -125,6 +125,21 @@ def _part_of(boxes: list[TextBox], text: str, part: str) -> TextBox:
     q, share = box.quad, len(part) / len(text)
     right_top, right_bottom = q[0] + share * (q[1] - q[0]), q[3] + share * (q[2] - q[3])
     return TextBox(np.array([q[0], right_top, right_bottom, q[3]], np.float32), 0.9, 1.0, part, 0.9)
+
+
+@pytest.mark.parametrize("read, name", [("happy", "happy yoga"), ("yoga", "happy yoga"), ("coffee", "Coffee Bean"),
+                                        ("HUG", "Hugh Gimbap"), ("PARIS", "PARIS BAGUETTE")])
+def test_a_read_of_one_word_does_not_reach_into_the_next_by_a_letter_they_share(read, name):
+    """A read that ends (or starts) on a letter the name's next (or previous) word also has shows its own word
+    only, however its letters could be aligned: the other word stays wholly unseen, so the read is a candidate
+    worth a closer look, never the whole name."""
+    letters = len(name.replace(" ", ""))
+    evidence = text_evidence(read, name)
+    assert evidence.score == 0.0 and evidence.hint == pytest.approx(len(read) / letters)
+    (match,) = PoiMatcher(0.5).match(np.zeros((480, 640, 3), np.uint8),
+                                     [TextBox(frontal_quad(320, 240, 30, 4.0), 0.9, 1.0, read, 0.9)],
+                                     PoiSpec(name, name))
+    assert AgentConfig().approach_min_score <= match.score < 0.5
 
 
 def test_absent_poi_gives_no_match_but_a_best_candidate(street):

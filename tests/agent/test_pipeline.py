@@ -144,15 +144,35 @@ def test_annotation_draws_on_a_copy(perception, street):
 
 # --- the simulator's street ------------------------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def sim():
+def _rendered_street(path: str):
     from mocks.renderer import Renderer
     from mocks.sign_templates import sign_templates
     from mocks.world import load_world
 
-    world = load_world("configs/worlds/kwanjeong_sim.yaml")
-    renderer = Renderer(world, INTR)
-    return world, renderer, sign_templates
+    world = load_world(path)
+    return world, Renderer(world, INTR), sign_templates
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return _rendered_street("configs/worlds/kwanjeong_sim.yaml")
+
+
+@pytest.fixture(scope="module")
+def arcade():
+    return _rendered_street("configs/worlds/arcade_sim.yaml")
+
+
+def _view_of(renderer, sign, distance_share: float, angle_deg: float, off_deg: float = 0.0, **render_options):
+    """The render from `distance_share` times the sign's optimal distance, `angle_deg` off its normal, the camera
+    turned `off_deg` off the sign; and the camera's yaw."""
+    from mocks.world import optimal_distance_m
+
+    heading = sign.normal_yaw_rad + math.radians(angle_deg)
+    distance = distance_share * optimal_distance_m(sign.height_m, INTR.fy, INTR.height)
+    x, y = sign.x_m + distance * math.cos(heading), sign.y_m + distance * math.sin(heading)
+    yaw = heading + math.pi + math.radians(off_deg)
+    return renderer.render(x, y, 1.0, yaw, **render_options), yaw
 
 
 def _camera_frame_normal(normal_world: np.ndarray, yaw: float) -> np.ndarray:
@@ -166,16 +186,10 @@ def _camera_frame_normal(normal_world: np.ndarray, yaw: float) -> np.ndarray:
 ])
 def test_rendered_street(perception, sim, name, distance_share, angle_deg, off_deg):
     """A POI seen from off its normal and off the image centre, against the renderer's geometry."""
-    from mocks.world import optimal_distance_m
-
     world, renderer, sign_templates = sim
     sign = world.sign(name)
     poi = PoiSpec(sign.name, sign.text, sign_templates(world, renderer, name), sign.height_m)
-    heading = sign.normal_yaw_rad + math.radians(angle_deg)
-    distance = distance_share * optimal_distance_m(sign.height_m, INTR.fy, INTR.height)
-    x, y = sign.x_m + distance * math.cos(heading), sign.y_m + distance * math.sin(heading)
-    yaw = heading + math.pi + math.radians(off_deg)
-    render = renderer.render(x, y, 1.0, yaw)
+    render, yaw = _view_of(renderer, sign, distance_share, angle_deg, off_deg)
     view = render.sign(name)
     s = perception.observe(Frame(render.color, INTR, 0.0, render.depth_m, render.normals), poi)
     assert s.found, s.reason
@@ -188,6 +202,23 @@ def test_rendered_street(perception, sim, name, distance_share, angle_deg, off_d
     q = view.quad
     true_ratio = (np.linalg.norm(q[3] - q[0]) + np.linalg.norm(q[2] - q[1])) / 2 / INTR.height
     assert o.height_ratio == pytest.approx(true_ratio, rel=0.08)
+
+
+@pytest.mark.parametrize("street, name, distance_share, angle_deg", [
+    ("sim", "Paris Baguette", 2.5, 60), ("arcade", "Coffee Bean", 1.5, -68), ("arcade", "Tous les Jours", 1.5, -60),
+])
+def test_rendered_sign_far_off_its_normal_is_read(perception, request, street, name, distance_share, angle_deg):
+    """Lettering seen 60-70° off its normal is foreshortened to letters a third to a half as wide as tall; read at
+    its own aspect only, none of these is found."""
+    world, renderer, sign_templates = request.getfixturevalue(street)
+    sign = world.sign(name)
+    poi = PoiSpec(sign.name, sign.text, sign_templates(world, renderer, name), sign.height_m)
+    render, _ = _view_of(renderer, sign, distance_share, angle_deg, noise=True, frame_index=3)
+    s = perception.observe(Frame(render.color, INTR, 0.0, render.depth_m, render.normals), poi)
+    assert s.found, s.reason
+    x0, y0, x1, y1 = render.sign(name).box
+    cx, cy = s.match.box.center
+    assert x0 <= cx < x1 and y0 <= cy < y1  # the box read is on the sign's own pixels
 
 
 def test_rendered_distractor_is_not_the_poi(perception, sim):
