@@ -33,7 +33,8 @@ BATCH_SIZE = 8
 MAX_PADDING = 0.15      # share of a batch's input that may be padding
 # Each crop is read at its own aspect and this much wider. In 350 rendered views of each street (the search's fast
 # pass), 1.5 x has the matcher accept 16 more of its reads of POI signs (423 -> 439), all seen 43-72° off their
-# normal, none fewer, and still none of another sign; recognition takes a few percent of perception's time.
+# normal, none fewer, and still none of another sign; it doubles recognition's time (33 -> 62 ms of a 124 -> 134 ms
+# perception step, `python -m agent.app.eval.measure_perception --frames 60`).
 STRETCH = 1.5
 
 
