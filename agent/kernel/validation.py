@@ -8,8 +8,8 @@ a file in one go. Used for robot configs and world files alike.
 
 The types a section may hold: bool, int, float, str, Literal, Optional, a union of those, tuple[X, ...] and
 fixed-length tuples, another section, `choice_of(...)` (sections picked by their `driver` key), and Annotated[...]
-with `spec` bounds. The checks are written here rather than taken from a validation library: `gope config check`
-answers in a tenth of a second, and a library's schema building alone takes several times that.
+with `spec` bounds. The checks are written here rather than taken from a validation library: pydantic's import
+and schema building alone took 0.4 s of `gope config check`, which now takes about 0.11 s in all.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ _BAD = object()
 _SPEC = "gope.spec"
 
 
-class Spec(NamedTuple):  # (a NamedTuple, like the two below: building a dataclass costs `config check` a ms)
+class Spec(NamedTuple):  # (a NamedTuple, as _Choice and _Field: building a dataclass costs `config check` a ms)
     """What `spec` adds to a field: numeric bounds and a short description."""
 
     ge: float | None = None
@@ -73,6 +73,10 @@ def _init_plan(cls: type) -> tuple[tuple[str, ...], tuple[dataclasses.Field, ...
             tuple(f for f in fields if not f.init))
 
 
+def _has_default(f: dataclasses.Field) -> bool:
+    return f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+
+
 def _default(f: dataclasses.Field) -> Any:
     return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
 
@@ -90,14 +94,14 @@ def _section_init(self, *args: Any, **kwargs: Any) -> None:
     for f in fields:
         if f.name in given:
             object.__setattr__(self, f.name, given.pop(f.name))
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            raise TypeError(f"{name}() missing required argument: {f.name!r}")
-        else:
+        elif _has_default(f):
             object.__setattr__(self, f.name, _default(f))
+        else:
+            raise TypeError(f"{name}() missing required argument: {f.name!r}")
     if given:
         raise TypeError(f"{name}() got an unexpected keyword argument {next(iter(given))!r}")
     for f in others:
-        if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING:
+        if _has_default(f):
             object.__setattr__(self, f.name, _default(f))
     if hasattr(self, "__post_init__"):
         self.__post_init__()
@@ -196,8 +200,7 @@ def _fields(cls: type) -> dict[str, _Field]:
     """The keys of section `cls` (its init fields) with their evaluated types; cached, as evaluating the string
     annotations compiles each one."""
     hints = typing.get_type_hints(cls, include_extras=True)
-    return {f.name: _Field(hints[f.name], f.metadata.get(_SPEC),
-                           f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING, f.default)
+    return {f.name: _Field(hints[f.name], f.metadata.get(_SPEC), not _has_default(f), f.default)
             for f in dataclasses.fields(cls) if f.init}
 
 
