@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import os
 import re
@@ -85,6 +84,8 @@ def _ask(prompt: str) -> str:
 
 
 def _print_json(obj: object) -> None:
+    import json  # only the --json paths pay for it
+
     json.dump(obj, sys.stdout, indent=2, sort_keys=False)
     sys.stdout.write("\n")
 
@@ -415,19 +416,7 @@ def _out_option(parser: argparse.ArgumentParser, default: Path, what: str) -> No
     parser.add_argument("--out", type=Path, default=default, metavar="DIR", help=f"{what} (default {default})")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from agent.depth_source import DEPTH_SOURCES
-    from agent.plan_method import METHODS
-    from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
-
-    p = _Parser(
-        prog="gope",
-        description="GOPE: a lost robot finds a known sign, plans a turn/drive/turn path to the viewpoint in front "
-                    "of it, drives there and relocalises. Runs on real hardware or on a simulated street.")
-    p.add_argument("--version", action="version", version=f"gope {__version__}")
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
-
-    c = sub.add_parser("config", help="validate robot configs")
+def _config_arguments(c: argparse.ArgumentParser) -> None:
     csub = c.add_subparsers(dest="action", metavar="ACTION", required=True)
     cc = csub.add_parser("check", help="validate one robot config file, the model files it uses and whether its "
                                        "recognisers read each POI's text")
@@ -439,8 +428,11 @@ def build_parser() -> argparse.ArgumentParser:
                                      "editor's YAML language server at it for completion and checks as you type.")
     cs.set_defaults(func=cmd_config_schema)
 
-    pl = sub.add_parser("plan", help="plan the turn/drive/turn path from one POI observation",
-                        description="An observation in, the guidance command out (geometry only, no hardware).")
+
+def _plan_arguments(pl: argparse.ArgumentParser) -> None:
+    from agent.plan_method import METHODS
+
+    pl.description = "An observation in, the guidance command out (geometry only, no hardware)."
     pl.add_argument("--bearing-deg", type=float, required=True,
                     help="POI bearing in the camera frame, degrees CCW (right of centre is negative)")
     pl.add_argument("--z-depth", type=float, required=True, help="POI z-depth, metres")
@@ -457,8 +449,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(pl)
     pl.set_defaults(func=cmd_plan)
 
-    m = sub.add_parser("models", help="list, verify or fetch the perception models; which scripts each recogniser "
-                                      "reads")
+
+
+def _models_arguments(m: argparse.ArgumentParser) -> None:
     m.add_argument("action", nargs="?", choices=("list", "fetch"), default="list",
                    help="list (and verify) the cached models and what the text recognisers read (the OCR model, "
                         "the optional Tesseract's languages), or fetch the missing models (default list)")
@@ -467,7 +460,11 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(m)
     m.set_defaults(func=cmd_models)
 
-    s = sub.add_parser("sim", help="the simulated street")
+
+
+def _sim_arguments(s: argparse.ArgumentParser) -> None:
+    from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
+
     ssub = s.add_subparsers(dest="action", metavar="ACTION", required=True)
     sr = ssub.add_parser("render", help="render one view: colour, depth, normals and a top-down map PNG")
     _world_option(sr, DEFAULT_WORLD)
@@ -478,9 +475,15 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(sr)
     sr.set_defaults(func=cmd_sim_render)
 
-    d = sub.add_parser("dry-run", help="run the whole agent on mock hardware in the simulated street",
-                       description="Runs LOST→SEARCH→CENTRALIZE→PLAN→EXECUTE→VERIFY on the mock base and camera, "
-                                   "faster than real time, and writes a run folder with images, map and log.")
+
+
+def _dry_run_arguments(d: argparse.ArgumentParser) -> None:
+    from agent.depth_source import DEPTH_SOURCES
+    from agent.plan_method import METHODS
+    from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
+
+    d.description = ("Runs LOST→SEARCH→CENTRALIZE→PLAN→EXECUTE→VERIFY on the mock base and camera, faster than real "
+                     "time, and writes a run folder with images, map and log.")
     _robot_config_option(d, DEFAULT_ROBOT_CONFIG)
     _world_option(d, DEFAULT_WORLD)
     d.add_argument("--poi", default=None,
@@ -513,12 +516,15 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(d, "one JSON object on stdout")
     d.set_defaults(func=cmd_dry_run)
 
-    rp = sub.add_parser("replay", help="run perception again on a recorded dry-run's frames",
-                        description="Perception on the frames of RUN_DIR/run.mcap, frame by frame beside what the run "
-                                    "measured (match, score, bearing, z-depth, normal, height ratio), every "
-                                    "planned command re-planned from the replayed look, and what changed. With the "
-                                    "run's own config the numbers are the same; give --config to see what a changed "
-                                    "setting would have done, without driving again.")
+
+
+def _replay_arguments(rp: argparse.ArgumentParser) -> None:
+    from configs import DEFAULT_WORLD
+
+    rp.description = ("Perception on the frames of RUN_DIR/run.mcap, frame by frame beside what the run measured "
+                      "(match, score, bearing, z-depth, normal, height ratio), every planned command re-planned from "
+                      "the replayed look, and what changed. With the run's own config the numbers are the same; give "
+                      "--config to see what a changed setting would have done, without driving again.")
     rp.add_argument("run_dir", type=Path, metavar="RUN_DIR",
                     help="a run folder holding run.mcap, or a folder of run folders: then the per-POI figures "
                          "(paper / strict distance accuracy, template accuracy) recorded and replayed, as the "
@@ -528,9 +534,11 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(rp)
     rp.set_defaults(func=cmd_replay)
 
-    r = sub.add_parser("run", help="run the agent on the real robot",
-                       description="Runs the agent on the drivers named in the config. The robot moves only "
-                                   "after you confirm (or pass --yes).")
+
+
+def _run_arguments(r: argparse.ArgumentParser) -> None:
+    r.description = ("Runs the agent on the drivers named in the config. The robot moves only after you confirm "
+                     "(or pass --yes).")
     _robot_config_option(r)
     r.add_argument("--poi", required=True, help="target POI name from the config")
     r.add_argument("--yes", action="store_true", help="do not ask before moving")
@@ -541,7 +549,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                           "events; for Foxglove and ros2 bag play)")
     r.set_defaults(func=cmd_run)
 
-    h = sub.add_parser("hw", help="hardware bring-up")
+
+
+def _hw_arguments(h: argparse.ArgumentParser) -> None:
     hsub = h.add_subparsers(dest="action", metavar="ACTION", required=True)
     hp = hsub.add_parser("probe", help="report attached serial ports, servos and OAK devices (never moves)")
     _robot_config_option(hp)
@@ -553,7 +563,9 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(hj)
     hj.set_defaults(func=cmd_hw)
 
-    po = sub.add_parser("poi", help="add a POI (a sign) to a robot config, or capture its templates with the camera")
+
+
+def _poi_arguments(po: argparse.ArgumentParser) -> None:
     posub = po.add_subparsers(dest="action", metavar="ACTION", required=True)
     pa = posub.add_parser("add", help="add one POI to a robot config's `pois:`",
                           description="Adds one POI to the config's `pois:`, keeping the file's comments and layout. "
@@ -585,7 +597,13 @@ def build_parser() -> argparse.ArgumentParser:
     _json_option(pc, "one JSON object on stdout")
     pc.set_defaults(func=cmd_poi)
 
-    b = sub.add_parser("bench", help="benchmarks")
+
+
+def _bench_arguments(b: argparse.ArgumentParser) -> None:
+    from agent.depth_source import DEPTH_SOURCES
+    from agent.plan_method import METHODS
+    from configs import DEFAULT_ROBOT_CONFIG, DEFAULT_WORLD
+
     bsub = b.add_subparsers(dest="action", metavar="ACTION", required=True)
     bv = bsub.add_parser("viewpoint", help="reproduce the paper's evaluation on the simulated street")
     _world_option(bv, DEFAULT_WORLD)
@@ -604,7 +622,42 @@ def build_parser() -> argparse.ArgumentParser:
     _out_option(bv, Path("runs/bench"), "folder for report.json, report.md, plot.png and the test-set cache")
     _json_option(bv, "one JSON object on stdout")
     bv.set_defaults(func=cmd_bench_viewpoint)
+
+
+# Each command: its name, its line in `gope --help` and the function that adds its arguments.
+_COMMANDS: tuple[tuple[str, str, Callable[[argparse.ArgumentParser], None]], ...] = (
+    ("config", "validate robot configs", _config_arguments),
+    ("plan", "plan the turn/drive/turn path from one POI observation", _plan_arguments),
+    ("models", "list, verify or fetch the perception models; which scripts each recogniser reads", _models_arguments),
+    ("sim", "the simulated street", _sim_arguments),
+    ("dry-run", "run the whole agent on mock hardware in the simulated street", _dry_run_arguments),
+    ("replay", "run perception again on a recorded dry-run's frames", _replay_arguments),
+    ("run", "run the agent on the real robot", _run_arguments),
+    ("hw", "hardware bring-up", _hw_arguments),
+    ("poi", "add a POI (a sign) to a robot config, or capture its templates with the camera", _poi_arguments),
+    ("bench", "benchmarks", _bench_arguments),
+)
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with `command`, only that command's arguments are added (the others still list with
+    their help): building all of them is a sixth of `gope config check`'s time."""
+    p = _Parser(
+        prog="gope",
+        description="GOPE: a lost robot finds a known sign, plans a turn/drive/turn path to the viewpoint in front "
+                    "of it, drives there and relocalises. Runs on real hardware or on a simulated street.")
+    p.add_argument("--version", action="version", version=f"gope {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    for name, summary, add_arguments in _COMMANDS:
+        parser = sub.add_parser(name, help=summary)
+        if command is None or command == name:
+            add_arguments(parser)
     return p
+
+
+def _command_word(argv: Sequence[str]) -> str:
+    """The command a command line names ('' for none): the first word that is not an option."""
+    return next((arg for arg in argv if not arg.startswith("-")), "")
 
 
 def _user_errors() -> tuple[type[BaseException], ...]:
@@ -621,8 +674,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(_join_signed_values(sys.argv[1:] if argv is None else argv))
+    argv = _join_signed_values(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_command_word(argv))
+    args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] | None = getattr(args, "func", None)
     if func is None:
         parser.print_help()
