@@ -51,7 +51,8 @@ def measure(name: str, argv: list[str], repeats: int, env: dict[str, str]) -> di
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=11, help="runs of each quick command (default 11)")
-    parser.add_argument("--dry-runs", type=int, default=3, help="warm runs of the default dry-run (default 3)")
+    parser.add_argument("--dry-runs", type=int, default=3,
+                        help="warm runs of the default dry-run (default 3; 0: no dry-run at all)")
     parser.add_argument("--json", action="store_true", help="print the figures as one JSON object on stdout")
     args = parser.parse_args(argv)
     gope = Path(sys.executable).with_name("gope")
@@ -69,9 +70,10 @@ def main(argv: list[str] | None = None) -> int:
         for config in sorted(ROBOT_CONFIG_DIR.glob("*.yaml")):
             rows.append(measure(f"gope config check configs/robots/{config.name}",
                                 [str(gope), "config", "check", str(config)], args.repeats, env))
-        dry_run = [str(gope), "dry-run", "--out", str(Path(tmp) / "run")]
-        rows.append(measure("gope dry-run (first run: cold texture cache)", dry_run, 1, env))
-        rows.append(measure("gope dry-run", dry_run, args.dry_runs, env))
+        if args.dry_runs > 0:
+            dry_run = [str(gope), "dry-run", "--out", str(Path(tmp) / "run")]
+            rows.append(measure("gope dry-run (first run: cold texture cache)", dry_run, 1, env))
+            rows.append(measure("gope dry-run", dry_run, args.dry_runs, env))
     if args.json:
         print(json.dumps({"rows": rows}))
     return 0
