@@ -57,6 +57,8 @@ def section(cls: type | None = None, *, kw_only: bool = False):
     `__hash__` and frozen `__setattr__` are the shared ones below: the dataclass module writes and compiles six
     functions per class, which for the three dozen sections was half of `gope config check`'s time."""
     def wrap(c: type) -> type:
+        if c.__doc__ is None:  # the dataclass module would write one from the shared `__init__`'s (*args, **kwargs)
+            c.__doc__ = f"The {c.__name__} section of a config file: its keys are its fields."
         for name, method in _SECTION_METHODS.items():
             if name not in c.__dict__:
                 setattr(c, name, method)
