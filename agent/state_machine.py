@@ -324,29 +324,37 @@ class Agent:
         sighting = self._observe()
         if sighting.found:  # the fresh look read it: SEARCH starts from here and sees it again
             return
-        cmd = self._candidate_plan(sighting)
+        closer = agent_cfg.approach_step_m
+        if cand.range_m is not None:
+            closer = min(closer, cand.range_m - agent_cfg.approach_standoff_m)
+        cmd = self._candidate_plan(sighting, closer_look_m=closer)
         if cmd is not None:
             report = ctx.executor.execute(cmd, include_center=False)
             ctx.executions.append(report)
             ctx.log.event("motion", f"  to the candidate's viewpoint: {cmd.describe()}", command=cmd.as_dict(),
                           report=report.as_dict())
             return
-        distance = agent_cfg.approach_step_m
-        if cand.range_m is not None:
-            distance = min(distance, cand.range_m - agent_cfg.approach_standoff_m)
-        if distance > 0:
-            report = ctx.executor.drive(distance)
-            ctx.log.event("motion", f"  drive {distance:.1f} m (closer look)", primitive=report.as_dict())
+        if closer > 0:
+            report = ctx.executor.drive(closer)
+            ctx.log.event("motion", f"  drive {closer:.1f} m (closer look)", primitive=report.as_dict())
 
-    def _candidate_plan(self, sighting: Sighting) -> PathCommand | None:
-        """The path to the viewpoint of the view's best candidate, None when it has none or it cannot be measured
-        or planned."""
+    def _candidate_plan(self, sighting: Sighting, closer_look_m: float) -> PathCommand | None:
+        """The path to the viewpoint of the view's best candidate; None when it has none, it cannot be measured or
+        planned, or its facade normal is doubtful and a straight closer look of `closer_look_m` is possible: a
+        viewpoint planned from a badly wrong normal (a sign half hidden by a tree, fitted 78° off) drives along or
+        into the facade, while the closer look reads it. Within the standoff a doubtful normal is all there is."""
         candidate = self._promising(sighting)
         if candidate is None:
             return None
-        obs = self.ctx.perception.measure_candidate(self.ctx.last_frame, candidate, self.ctx.poi)
+        measured = self.ctx.perception.measure_candidate(self.ctx.last_frame, candidate, self.ctx.poi)
+        if measured is None:
+            return None
+        doubt = self._normal_doubt(measured.normal_confidence, measured.observation)
+        if doubt and closer_look_m >= MIN_LINE_OF_SIGHT_LEG_M:
+            self.ctx.log.event("candidate_doubtful", f"  the candidate's {doubt}: a straight closer look instead")
+            return None
         try:
-            return None if obs is None else self._plan(obs, center=False)
+            return self._plan(measured.observation, center=False)
         except ValueError:
             return None
 
@@ -468,18 +476,23 @@ class Agent:
     def _doubtful_normal(self) -> str | None:
         """Why the facade normal of the current sighting is too doubtful to plan a far viewpoint from (None when
         it is not, or refinement is off, or the line of sight has already been driven once)."""
-        ctx, agent_cfg = self.ctx, self.ctx.cfg.agent
+        ctx = self.ctx
         if not ctx.options.refine or ctx.line_of_sight_driven:
             return None
-        confidence = ctx.sighting.normal_confidence
+        return self._normal_doubt(ctx.sighting.normal_confidence, ctx.sighting.observation, ctx.normal_change_rad)
+
+    def _normal_doubt(self, confidence: float | None, obs: PoiObservation, change_rad: float | None = None
+                      ) -> str | None:
+        """Why a measured facade normal is doubtful: a fit of low confidence, one that moved over the centring
+        turn, or one that says the sign was read more obliquely than any text is read. None when it is not."""
+        agent_cfg = self.ctx.cfg.agent
         if confidence is not None and confidence < agent_cfg.doubtful_normal_confidence:
             return (f"facade normal doubtful (fit confidence {confidence:.2f} < "
                     f"{agent_cfg.doubtful_normal_confidence:.2f})")
-        change = ctx.normal_change_rad
-        if change is not None and change > math.radians(agent_cfg.doubtful_normal_change_deg):
-            return f"facade normal doubtful (it moved {math.degrees(change):.0f}° over the centring turn)"
+        if change_rad is not None and change_rad > math.radians(agent_cfg.doubtful_normal_change_deg):
+            return f"facade normal doubtful (it moved {math.degrees(change_rad):.0f}° over the centring turn)"
         try:
-            off_normal = abs(_off_normal_rad(ctx.sighting.observation))
+            off_normal = abs(_off_normal_rad(obs))
         except ValueError:
             off_normal = math.pi / 2
         if off_normal > math.radians(agent_cfg.doubtful_normal_view_angle_deg):  # no text that oblique is read

@@ -144,11 +144,11 @@ class Perception:
                 boxes[i] = replace(boxes[i], text=text, text_score=score)
         return boxes
 
-    def measure_candidate(self, frame: Frame, candidate: PoiMatch, poi: PoiSpec) -> PoiObservation | None:
+    def measure_candidate(self, frame: Frame, candidate: PoiMatch, poi: PoiSpec) -> Measurement | None:
         """A box that was not accepted, measured as if it were the POI's sign (None when it cannot be): where to
         look from to read it."""
         try:
-            return self.measure(frame, candidate, poi).observation
+            return self.measure(frame, candidate, poi)
         except MeasureError:
             return None
 

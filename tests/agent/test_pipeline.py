@@ -75,7 +75,7 @@ def test_an_unaccepted_candidate_is_measured_as_if_it_were_the_sign(perception, 
     frame, drawn, normal = street
     poi = PoiSpec("Cafe Pascucci", "Cafe Pascucci")
     cafe = perception.observe(frame, poi).candidates[0]
-    o = perception.measure_candidate(frame, cafe, poi)
+    o = perception.measure_candidate(frame, cafe, poi).observation
     x0, y0, x1, y1 = cafe.box.bounds()
     assert o.z_depth == pytest.approx(float(np.median(frame.depth_m[y0:y1, x0:x1])), rel=0.01)
     assert math.degrees(math.acos(abs(float(np.dot(o.normal, normal))))) < 0.5
