@@ -313,7 +313,9 @@ class Agent:
 
     def _approach(self, cand: "_Candidate") -> None:
         """Face the best candidate and go where it could be read: its own viewpoint, planned from a fresh look as if
-        it were the sign, or else straight towards it, stopping short of it."""
+        it were the sign, or else straight towards it, stopping short of it. A doubtful facade normal gets the
+        straight look, but not on the last approach allowed: a sign read at a grazing angle stays as oblique
+        however near the robot drives, and its doubtful normal is then the only way round to its front."""
         ctx, agent_cfg = self.ctx, self.ctx.cfg.agent
         ctx.approaches += 1
         ctx.searches -= 1  # a closer look is not a loss of sight
@@ -327,7 +329,8 @@ class Agent:
         closer = agent_cfg.approach_step_m
         if cand.range_m is not None:
             closer = min(closer, cand.range_m - agent_cfg.approach_standoff_m)
-        cmd = self._candidate_plan(sighting, closer_look_m=closer)
+        last = ctx.approaches >= agent_cfg.max_approaches
+        cmd = self._candidate_plan(sighting, closer_look_m=0.0 if last else closer)
         if cmd is not None:
             report = ctx.executor.execute(cmd, include_center=False)
             ctx.executions.append(report)

@@ -4,6 +4,8 @@ Paris Baguette from (12, 0, 60°) is half hidden by a tree: it is read "BAGUE", 
 badly wrong; planning its viewpoint from that normal drove along the facade and the search never saw the sign
 again. A straight closer look reads it. Grand Hotel from (25.5, 1.5, 67.5°) is the other case: the candidate
 "HOTEL" is within the approach's standoff, no closer look is possible, and its doubtful normal is right enough.
+Hugh Gimbap from (30, 4.8, 180°) is read at a grazing angle: closer looks keep it as oblique, so the last approach
+allowed goes to the viewpoint its doubtful normal gives (two straight looks failed the pair).
 """
 
 from __future__ import annotations
@@ -42,5 +44,12 @@ def test_a_half_hidden_sign_is_approached_straight_not_from_its_doubtful_normal(
 def test_within_the_standoff_the_candidate_viewpoint_is_planned_anyway(tmp_path):
     result, events = _episode("arcade_sim", "Grand Hotel", (25.5, 1.5, 67.5), 3134, tmp_path)
     assert "approach" in events and "candidate_doubtful" not in events
+    assert result.outcome == "done", result.reason
+    assert result.position_error_m < 1.0 and result.heading_error_deg < 15
+
+
+def test_the_last_approach_plans_from_the_doubtful_normal(tmp_path):
+    result, events = _episode("kwanjeong_sim", "Hugh Gimbap", (30.0, 4.8, 180.0), 16928, tmp_path)
+    assert events.count("approach") == 2 and events.count("candidate_doubtful") == 1
     assert result.outcome == "done", result.reason
     assert result.position_error_m < 1.0 and result.heading_error_deg < 15
