@@ -111,6 +111,7 @@ def test_run_yes_on_an_emulated_bus_whose_port_vanishes_mid_drive_leaves_its_rec
     `result.json` written and the log ending in the safe stop's failure (nothing can be sent any more)."""
     import time
 
+    from drivers.bases.dynamixel_table import BUS_WATCHDOG_UNIT_MS
     from mocks.dynamixel_bus import DynamixelBusEmulator
 
     config, _ = robot
@@ -130,11 +131,17 @@ def test_run_yes_on_an_emulated_bus_whose_port_vanishes_mid_drive_leaves_its_rec
                 assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
                 time.sleep(0.01)
             time.sleep(0.2)
+            watchdog_s = bus.read_register(1, "bus_watchdog") * BUS_WATCHDOG_UNIT_MS / 1000.0
+            assert watchdog_s > 0  # armed by the driver
+            vanished_s = time.monotonic()
             bus.vanish()
             stdout, stderr = proc.communicate(timeout=60)
         finally:
             proc.kill()
-        assert bus.shaft_history(1)[-1][1] == 0.0  # the servos' watchdog stopped the wheels
+        # The servos stop at their watchdog's deadline after the last packet, which the process may outlive or not.
+        time.sleep(max(0.0, vanished_s + watchdog_s + 0.05 - time.monotonic()))
+        stopped_s, speed = bus.shaft_history(1)[-1]
+        assert speed == 0.0 and stopped_s <= vanished_s + watchdog_s + 0.02  # the servos' watchdog stopped the wheels
     assert proc.returncode == 1, stderr
     assert "Traceback" not in stderr and len(stderr.strip().splitlines()) == 1, stderr
     assert "bus watchdog stops them" in stderr
