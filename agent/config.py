@@ -119,8 +119,9 @@ class AgentConfig:
     doubtful_normal_confidence: float = spec(0.5, ge=0, le=1, doc="a facade fit less confident than this is doubtful")
     doubtful_normal_change_deg: float = spec(15.0, gt=0, le=90,
                                              doc="... and so is a fit that moved more than this over the centring turn")
-    # (the perception evaluation reads no sign seen more than 75° off its normal)
-    doubtful_normal_view_angle_deg: float = spec(75.0, gt=0, le=90,
+    # (reading each crop stretched too, the reader takes signs up to about 77° off their normal: Pharmacy on the
+    # second street, 76.7° by the renderer's truth; at 75° that true normal was doubted and the sign lost)
+    doubtful_normal_view_angle_deg: float = spec(80.0, gt=0, le=90,
                                                  doc="... and a normal saying the sign was read more obliquely")
     # A geometric depth source without the board's height scales the sign by the ground line under it, which may be
     # a kerb or a joint: drive this far toward the sign first and take the scale from how much it grew.
