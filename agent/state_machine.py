@@ -330,7 +330,7 @@ class Agent:
         if cand.range_m is not None:
             closer = min(closer, cand.range_m - agent_cfg.approach_standoff_m)
         last = ctx.approaches >= agent_cfg.max_approaches
-        cmd = self._candidate_plan(sighting, closer_look_m=0.0 if last else closer)
+        cmd = self._candidate_plan(sighting, straight_look=not last and closer >= MIN_LINE_OF_SIGHT_LEG_M)
         if cmd is not None:
             report = ctx.executor.execute(cmd, include_center=False)
             ctx.executions.append(report)
@@ -341,11 +341,12 @@ class Agent:
             report = ctx.executor.drive(closer)
             ctx.log.event("motion", f"  drive {closer:.1f} m (closer look)", primitive=report.as_dict())
 
-    def _candidate_plan(self, sighting: Sighting, closer_look_m: float) -> PathCommand | None:
+    def _candidate_plan(self, sighting: Sighting, straight_look: bool) -> PathCommand | None:
         """The path to the viewpoint of the view's best candidate; None when it has none, it cannot be measured or
-        planned, or its facade normal is doubtful and a straight closer look of `closer_look_m` is possible: a
-        viewpoint planned from a badly wrong normal (a sign half hidden by a tree, fitted 78° off) drives along or
-        into the facade, while the closer look reads it. Within the standoff a doubtful normal is all there is."""
+        planned, or its facade normal is doubtful and a `straight_look` at it is possible: a viewpoint planned from
+        a badly wrong normal (a sign half hidden by a tree, fitted 78° off) drives along or into the facade, while
+        the closer look reads it. Without one (within the standoff, the last approach) a doubtful normal is all
+        there is."""
         candidate = self._promising(sighting)
         if candidate is None:
             return None
@@ -353,7 +354,7 @@ class Agent:
         if measured is None:
             return None
         doubt = self._normal_doubt(measured.normal_confidence, measured.observation)
-        if doubt and closer_look_m >= MIN_LINE_OF_SIGHT_LEG_M:
+        if doubt and straight_look:
             self.ctx.log.event("candidate_doubtful", f"  the candidate's {doubt}: a straight closer look instead")
             return None
         try:

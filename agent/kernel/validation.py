@@ -9,7 +9,7 @@ a file in one go. Used for robot configs and world files alike.
 The types a section may hold: bool, int, float, str, Literal, Optional, a union of those, tuple[X, ...] and
 fixed-length tuples, another section, `choice_of(...)` (sections picked by their `driver` key), and Annotated[...]
 with `spec` bounds. The checks are written here rather than taken from a validation library: pydantic's import
-and schema building alone took 0.4 s of `gope config check`, which now takes about 0.11 s in all.
+and schema building alone took 0.4 s of `gope config check`, which now takes about 0.1 s in all.
 """
 
 from __future__ import annotations

@@ -67,13 +67,16 @@ def _options(parser) -> list[list[str]]:
     return [action.option_strings or [action.dest] for action in parser._actions]
 
 
+def _commands(parser) -> dict:
+    return next(a for a in parser._actions if a.dest == "command").choices
+
+
 @pytest.mark.parametrize("command", [p[0] for p in _all_command_paths() if len(p) == 1])
 def test_naming_a_command_builds_its_arguments_only(command):
     # `gope COMMAND ...` adds COMMAND's arguments alone (start-up time): they must be the whole parser's.
     full, lazy = build_parser(), build_parser(command)
-    subs = lambda parser: next(a for a in parser._actions if a.dest == "command").choices  # noqa: E731
-    assert _options(subs(lazy)[command]) == _options(subs(full)[command])
-    others = [name for name, sub in subs(lazy).items() if name != command and _options(sub) != [["-h", "--help"]]]
+    assert _options(_commands(lazy)[command]) == _options(_commands(full)[command])
+    others = [name for name, sub in _commands(lazy).items() if name != command and _options(sub) != [["-h", "--help"]]]
     assert others == []
 
 
