@@ -22,7 +22,7 @@ from agent.geometry import (CameraMount, PathCommand, PoiObservation, bearing_fr
                             facing_normal, plan_path)
 from agent.kernel.poses import compose, wrap_angle
 from agent.perception.matching import PoiMatch
-from agent.perception.geometric import two_view_depth
+from agent.perception.geometric import GROUND_CUE, two_view_depth
 from agent.perception.pipeline import Perception, PoiSpec, Sighting
 from agent.perception.text_normalize import text_similarity
 from agent.kernel.run_log import RunLog
@@ -46,7 +46,6 @@ PEEK_MIN_BEARING_RAD = math.radians(12)   # nearer the centre a straight look sh
 MIN_LINE_OF_SIGHT_LEG_M = 1.0             # a shorter drive along the line of sight measures no better
 MIN_MEASURING_LEG_M = 0.3                 # a sign nearer its viewpoint than this: the height ratio closes the rest
 MAX_MEASURED_SIGMA_REL = 0.15             # a leg that measured the depth worse than this leaves the ground's scale
-GROUND_ONLY = "ground"                    # the scale cue a measuring leg replaces (perception.geometric)
 MEASURED_CUE = "measuring leg"
 
 
@@ -398,7 +397,7 @@ class Agent:
         obs = ctx.sighting.observation
         if obs is None:
             return self._failed(f"{ctx.target} could not be measured: {ctx.sighting.reason}")
-        if ctx.sighting.scale_cue == GROUND_ONLY and not ctx.scale_leg_decided:
+        if ctx.sighting.scale_cue == GROUND_CUE and not ctx.scale_leg_decided:
             leg = self._measuring_leg_m(obs)
             if leg is not None:
                 return self._measuring_leg(obs, leg)
@@ -440,8 +439,12 @@ class Agent:
         how much it grew (Z = d h2 / (h2 - h1)); the scale then holds for the rest of the run."""
         ctx = self.ctx
         ctx.measuring_legs += 1
-        ctx.log.event("measuring_leg", f"  scale from the ground line only ({obs.z_depth:.1f} m): measuring it over "
-                      f"a {leg_m:.2f} m drive toward {ctx.target}", distance_m=leg_m, z_ground_m=obs.z_depth)
+        details = ctx.sighting.details
+        board = (f"; the board's height says {details['z_board_m']:.1f} m, which no ground line agrees with"
+                 if details.get("board_overruled") else "")
+        ctx.log.event("measuring_leg", f"  scale from the ground line only ({obs.z_depth:.1f} m{board}): measuring "
+                      f"it over a {leg_m:.2f} m drive toward {ctx.target}", distance_m=leg_m, z_ground_m=obs.z_depth,
+                      z_board_m=details.get("z_board_m") if board else None)
         report = ctx.executor.drive(leg_m)
         ctx.log.event("motion", f"  drive {report.achieved:.2f} m (measuring leg)", primitive=report.as_dict())
         sighting = self._observe("measured")
@@ -472,7 +475,7 @@ class Agent:
         ratio instead (Z = sign size / λ): the final approach closes on the height ratio."""
         ctx = self.ctx
         sighting = ctx.sighting
-        if ctx.sign_size is None or sighting is None or sighting.scale_cue != GROUND_ONLY:
+        if ctx.sign_size is None or sighting is None or sighting.scale_cue != GROUND_CUE:
             return
         ctx.sighting = replace(sighting, observation=with_measured_scale(sighting.observation, ctx.sign_size),
                                scale_cue=MEASURED_CUE)

@@ -36,8 +36,9 @@ Scale (the one number the normal leaves open: a sign's image height is fy H / Z)
 - board: a POI whose board height H is known (`PoiSpec.sign_height_m`): Z = fy H / h, h the sign's image height at
   its centre column;
 - both: the ground line nearest the board, when within AGREE_SIGMAS of their combined error (in log depth), is
-  averaged with it by inverse variance (`combine_scales`); when no line agrees, the two disagree and the sign is
-  refused.
+  averaged with it by inverse variance (`combine_scales`). When no line agrees, the image contradicts the board's
+  height (mis-measured, or the wall's foot hidden): the board is set aside (`board_overruled` in the details) and
+  the ground alone scales the sign, as for a POI with no board height, so the agent's measuring leg settles it.
 
 Two views (a known drive toward the sign): `two_view_depth`.
 """
@@ -75,6 +76,7 @@ BOARD_SIGMA_FLOOR = 0.05     # one-sigma relative error of a board depth from th
                              # median |error| was 2.5 and 4 % in the two evaluated worlds (0.67 sigma)
 DEPTH_SCALE_REL = 0.05       # relative depth error at which the depth confidence halves
 AGREE_SIGMAS = 3.0
+GROUND_CUE = "ground"        # the scale cue of the ground alone, which a measuring leg replaces (agent.state_machine)
 
 
 class GeometryError(ValueError):
@@ -281,7 +283,7 @@ def ground_candidates(gray: np.ndarray, fit: VanishingFit, intrinsics: Intrinsic
         a, b, c = strength[i - 1], strength[i], strength[i + 1]
         v = rows[i] + 0.5 * (a - c) / (a - 2 * b + c)
         offset = v - k.cy
-        out.append(ScaleCue("ground", k.fy * camera_height_m / offset, ROW_SIGMA_PX / offset, float(same)))
+        out.append(ScaleCue(GROUND_CUE, k.fy * camera_height_m / offset, ROW_SIGMA_PX / offset, float(same)))
     return out[::-1]
 
 
@@ -292,32 +294,32 @@ def board_scale(sign: SignImage, board_height_m: float, intrinsics: Intrinsics) 
 
 
 def combine_scales(board: ScaleCue | None, ground: list[ScaleCue]) -> ScaleCue:
-    """The sign's z-depth from the cues there are (see the module docstring). Raises GeometryError with none, or
-    when no ground line agrees with the board.
+    """The sign's z-depth from the cues there are (see the module docstring). Raises GeometryError with none.
 
     With both, the ground line nearest the board (in units of their combined error) is taken for the wall's foot
     and averaged with it by inverse variance; every line within AGREE_SIGMAS could be the foot, so the confidence
     is divided by their number (brick courses under the sign leave it low). On both evaluated worlds the nearest
-    line gave a third of the error of a likelihood-weighted mixture of the agreeing lines."""
-    if board is None:
+    line gave a third of the error of a likelihood-weighted mixture of the agreeing lines. When no line agrees, the
+    image contradicts the board's height (mis-measured, or the foot hidden): the board is set aside and the ground
+    alone gives a scale that errs near, for the agent's measuring leg to settle (a wrong board height must not
+    drive the robot)."""
+    if board is not None:
         if not ground:
-            raise GeometryError("no scale: the POI has no board height and no ground line shows below the sign")
-        lowest = ground[0]
-        return ScaleCue("ground", lowest.z_m, lowest.sigma_log,
-                        lowest.confidence * _depth_confidence(lowest.sigma_log) / len(ground))
+            return board
+        gaps = np.array([abs(math.log(g.z_m / board.z_m)) / math.hypot(g.sigma_log, board.sigma_log)
+                         for g in ground])
+        agreeing = int(np.sum(gaps <= AGREE_SIGMAS))
+        if agreeing:
+            g = ground[int(np.argmin(gaps))]
+            wb, wg = board.sigma_log ** -2, g.sigma_log ** -2
+            log_z = (wb * math.log(board.z_m) + wg * math.log(g.z_m)) / (wb + wg)
+            sigma = (wb + wg) ** -0.5
+            return ScaleCue("board+ground", math.exp(log_z), sigma, _depth_confidence(sigma) / agreeing)
     if not ground:
-        return board
-    gaps = np.array([abs(math.log(g.z_m / board.z_m)) / math.hypot(g.sigma_log, board.sigma_log) for g in ground])
-    agreeing = int(np.sum(gaps <= AGREE_SIGMAS))
-    if not agreeing:
-        lines = ", ".join(f"{g.z_m:.2f}" for g in ground)
-        raise GeometryError(f"the scale cues disagree: the board height gives {board.z_m:.2f} m "
-                            f"(± {100 * board.sigma_log:.0f} %), the ground line(s) {lines} m")
-    g = ground[int(np.argmin(gaps))]
-    wb, wg = board.sigma_log ** -2, g.sigma_log ** -2
-    log_z = (wb * math.log(board.z_m) + wg * math.log(g.z_m)) / (wb + wg)
-    sigma = (wb + wg) ** -0.5
-    return ScaleCue("board+ground", math.exp(log_z), sigma, _depth_confidence(sigma) / agreeing)
+        raise GeometryError("no scale: the POI has no board height and no ground line shows below the sign")
+    lowest = ground[0]
+    return ScaleCue(GROUND_CUE, lowest.z_m, lowest.sigma_log,
+                    lowest.confidence * _depth_confidence(lowest.sigma_log) / len(ground))
 
 
 def _depth_confidence(sigma_log: float) -> float:
@@ -398,5 +400,6 @@ class GeometricDepth:
                    "vanishing_column_px": "infinity" if fit.column_px is None else fit.column_px,
                    "normal_sigma_deg": math.degrees(fit.sigma_rad), "normal_support": support,
                    "normal_agreement": fit.agreement, "ground_lines": len(ground),
-                   "z_board_m": board.z_m if board else None, "z_ground_m": ground[0].z_m if ground else None}
+                   "z_board_m": board.z_m if board else None, "z_ground_m": ground[0].z_m if ground else None,
+                   "board_overruled": board is not None and scale.cue == GROUND_CUE}
         return SignGeometry(scale.z_m, estimate, scale.confidence, along_axis, scale.cue, details)

@@ -20,7 +20,6 @@ from agent.kernel.interfaces import Frame, Intrinsics
 from agent.kernel.validation import build
 from agent.perception.geometric import (GeometricDepth, GeometryError, ScaleCue, combine_scales,
                                         fit_vanishing_point, two_view_depth)
-from agent.perception.measure import MeasureError
 
 INTR = Intrinsics.from_fov(640, 480, math.radians(70))
 
@@ -113,10 +112,12 @@ def test_many_agreeing_lines_leave_the_nearest_with_a_low_confidence():
     assert fused.confidence == pytest.approx(alone.confidence / 5)
 
 
-def test_cues_that_disagree_are_refused():
-    with pytest.raises(GeometryError, match="disagree.*10.00 m.*7.00, 14.00"):
-        combine_scales(ScaleCue("board", 10.0, 0.04, 0.6), [ScaleCue("ground", 7.0, 0.01, 1.0),
-                                                            ScaleCue("ground", 14.0, 0.01, 1.0)])
+def test_a_board_no_ground_line_agrees_with_is_set_aside_for_the_ground_alone():
+    """The ground alone then: its lowest line, which errs near, for a measuring leg to settle."""
+    ground = [ScaleCue("ground", 7.0, 0.01, 1.0), ScaleCue("ground", 14.0, 0.01, 1.0)]
+    cue = combine_scales(ScaleCue("board", 10.0, 0.04, 0.6), ground)
+    assert cue == combine_scales(None, ground)
+    assert cue.cue == "ground" and cue.z_m == 7.0
 
 
 def test_one_cue_alone():
@@ -277,17 +278,19 @@ def test_the_ground_line_alone(worlds, perception, world_name, sign_name, share,
     assert perception.candidate_range_m(frame, s.match) == pytest.approx(z_true, rel=0.02)
 
 
-def test_a_wrong_board_height_is_refused(worlds, perception):
-    """A plain wall on asphalt: under the sign only the wall's foot, its dark bottom band and its contact shadow make
-    lines; a board height saying the sign is 40 % nearer agrees with none of them."""
+def test_a_wrong_board_height_is_overruled_by_the_ground(worlds, perception):
+    """A board height saying the sign is 40 % nearer than it is agrees with no line under it, so the ground alone
+    gives the depth (here the wall's foot is its lowest line: see test_the_ground_line_alone), and the sighting says
+    the board was set aside."""
     world, renderer, camera_height = worlds["arcade_sim"]
-    frame, _, _, _ = render_view(worlds, "arcade_sim", "Pharmacy", 1.0, 0, 0)
+    frame, _, _, z_true = render_view(worlds, "arcade_sim", "Tous les Jours", 1.0, 0, 0)
     perception.depth = GeometricDepth(camera_height)
-    poi = replace(_poi(world, renderer, "Pharmacy"), sign_height_m=0.6 * world.sign("Pharmacy").height_m)
+    sign = world.sign("Tous les Jours")
+    poi = replace(_poi(world, renderer, "Tous les Jours"), sign_height_m=0.6 * sign.height_m)
     s = perception.observe(frame, poi)
-    assert s.found and s.observation is None and "the scale cues disagree" in s.reason
-    with pytest.raises(MeasureError, match="disagree"):
-        perception.measure(frame, s.match, poi)
+    assert s.scale_cue == "ground" and s.details["board_overruled"]
+    assert s.details["z_board_m"] == pytest.approx(0.6 * z_true, rel=0.1)
+    assert s.observation.z_depth == pytest.approx(z_true, rel=0.02)
 
 
 def test_the_facade_plane_gives_the_depth_on_the_optical_axis(worlds, perception):
