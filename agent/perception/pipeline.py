@@ -146,9 +146,10 @@ class Perception:
 
     def measure_candidate(self, frame: Frame, candidate: PoiMatch, poi: PoiSpec) -> Measurement | None:
         """A box that was not accepted, measured as if it were the POI's sign (None when it cannot be): where to
-        look from to read it."""
+        look from to read it. But for the board's height: the box may be another sign's, and the POI's height on
+        another board is a wrong scale (a geometric source then scales by the ground, which errs near)."""
         try:
-            return self.measure(frame, candidate, poi)
+            return self.measure(frame, candidate, replace(poi, sign_height_m=None))
         except MeasureError:
             return None
 

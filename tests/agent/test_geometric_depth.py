@@ -278,6 +278,19 @@ def test_the_ground_line_alone(worlds, perception, world_name, sign_name, share,
     assert perception.candidate_range_m(frame, s.match) == pytest.approx(z_true, rel=0.02)
 
 
+def test_a_candidate_is_measured_without_the_pois_board_height(worlds, perception):
+    """A box the matcher did not accept may be another sign's, and the POI's board height on it a wrong scale: the
+    candidate's viewpoint is planned from the ground's (here its wall's foot, see test_the_ground_line_alone)."""
+    world, renderer, camera_height = worlds["arcade_sim"]
+    frame, _, _, z_true = render_view(worlds, "arcade_sim", "Tous les Jours", 1.0, 0, 0)
+    perception.depth = GeometricDepth(camera_height)
+    poi = replace(_poi(world, renderer, "Tous les Jours"), sign_height_m=2.0 * world.sign("Tous les Jours").height_m)
+    match = perception.observe(frame, poi).match
+    measured = perception.measure_candidate(frame, match, poi)
+    assert measured.scale_cue == "ground" and measured.details["z_board_m"] is None
+    assert measured.observation.z_depth == pytest.approx(z_true, rel=0.02)
+
+
 def test_a_wrong_board_height_is_overruled_by_the_ground(worlds, perception):
     """A board height saying the sign is 40 % nearer than it is agrees with no line under it, so the ground alone
     gives the depth (here the wall's foot is its lowest line: see test_the_ground_line_alone), and the sighting says
