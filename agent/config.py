@@ -166,11 +166,17 @@ class PerceptionConfig:
     embedding_model: str | None = None
     normal_source: Literal["fit", "sim", "model"] = "fit"
     normal_model: str | None = None
+    # With normal_source fit: the facade normal from its vanishing lines too (what depth.source geometric uses),
+    # kept where it is surer than the fit to depth. No model files; ~10 ms a measurement.
+    vanishing_normals: bool = False
     fallback_reader: FallbackReaderConfig | None = None
 
     def __post_init__(self) -> None:
         if not self.detection_scales:
             raise invalid("detection_scales", MISSING, "expected at least one scale")
+        if self.vanishing_normals and self.normal_source != "fit":
+            raise invalid("vanishing_normals", True, f"a rival to the normal fitted to depth: with normal_source "
+                                                     f"{self.normal_source} there is none (set normal_source: fit)")
 
 
 @section

@@ -113,12 +113,15 @@ def make_perception(cfg: RobotConfig, *, simulated: bool, seed: int = 0, known_n
         p = replace(p, model_dir=str(cfg.resolve(p.model_dir)))
     models = {name: cfg.resolve(path) for name, path in
               (("det", p.det_model), ("rec", p.rec_model), ("embedding", p.embedding_model)) if path}
-    fallback = None
-    if cfg.depth.fallback == "geometric" and cfg.depth.source != "geometric":
+    fallback, vanishing = None, None
+    if cfg.depth.source != "geometric" and (cfg.depth.fallback == "geometric" or p.vanishing_normals):
         from agent.perception.geometric import GeometricDepth
 
-        fallback = GeometricDepth(cfg.camera.mount.z_m)
+        geometric = GeometricDepth(cfg.camera.mount.z_m)
+        fallback = geometric if cfg.depth.fallback == "geometric" else None
+        vanishing = geometric if p.vanishing_normals and p.normal_source == "fit" else None
     return Perception(p, cfg.agent.accept_score, depth=make_depth_estimator(cfg, simulated=simulated, seed=seed),
                       normals=make_normal_estimator(cfg, simulated=simulated, seed=seed), models=models,
                       fallback=fallback, fallback_below=cfg.depth.fallback_below, cross_check=cfg.depth.cross_check,
+                      vanishing=vanishing,
                       known_names=[poi.text for poi in cfg.pois] if known_names is None else known_names)

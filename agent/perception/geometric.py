@@ -46,7 +46,7 @@ Two views (a known drive toward the sign): `two_view_depth`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -374,9 +374,15 @@ class GeometricDepth:
         self.camera_height_m = camera_height_m or None
         self.detector = segment_detector()
 
-    def sign_geometry(self, frame: Frame, sign: SignImage, board_height_m: float | None) -> SignGeometry:
+    def facade_normal(self, frame: Frame, sign: SignImage) -> NormalEstimate:
+        """The facade normal from its vanishing lines alone (no scale: `distance_m` is None), for a depth source
+        whose own fit of the facade is less sure (`perception.vanishing_normals`)."""
+        return self._vanishing(frame, sign, cv2.cvtColor(frame.color, cv2.COLOR_BGR2GRAY))[1]
+
+    def _vanishing(self, frame: Frame, sign: SignImage, gray: np.ndarray
+                   ) -> tuple[VanishingFit, NormalEstimate, float]:
+        """The vanishing-point fit, the normal it gives and that normal's support (see the module docstring)."""
         k = frame.intrinsics
-        gray = cv2.cvtColor(frame.color, cv2.COLOR_BGR2GRAY)
         h, w = gray.shape
         x0, x1 = float(sign.quad[:, 0].min()), float(sign.quad[:, 0].max())
         reach = BAND_WIDTHS * (x1 - x0)
@@ -385,17 +391,24 @@ class GeometricDepth:
         segments = detect_segments(gray[:min(h, int(math.ceil(facade_bottom)) + 1), c0:c1], self.detector)
         facade = segments[np.maximum(segments[:, 1], segments[:, 3]) <= facade_bottom] + [c0, 0, c0, 0]
         fit = fit_vanishing_point(np.vstack([facade, text_line_segments(sign)]), k)
-        ray = (1.0, -(sign.centre_column_px - k.cx) / k.fx)
-        normal = fit.normal(ray)
+        normal = fit.normal((1.0, -(sign.centre_column_px - k.cx) / k.fx))
+        support = min(1.0, fit.support_px / (FULL_SUPPORT_WIDTHS * max(x1 - x0, 1.0)))
+        return fit, NormalEstimate(normal, support * fit.agreement * fit.precision, "vanishing", len(facade),
+                                   float(fit.inliers.mean())), support
+
+    def sign_geometry(self, frame: Frame, sign: SignImage, board_height_m: float | None) -> SignGeometry:
+        k = frame.intrinsics
+        gray = cv2.cvtColor(frame.color, cv2.COLOR_BGR2GRAY)
+        fit, estimate, support = self._vanishing(frame, sign, gray)
         ground = (ground_candidates(gray, fit, k, sign, self.camera_height_m)
                   if self.camera_height_m is not None else [])
         board = board_scale(sign, board_height_m, k) if board_height_m and sign.is_sign_height else None
         scale = combine_scales(board, ground)
+        normal = estimate.normal
+        ray = (1.0, -(sign.centre_column_px - k.cx) / k.fx)
         facing = float(np.dot(normal, ray))  # < 0: the facade is n . X = n . P, P = Z ray
         along_axis = scale.z_m * facing / normal[0] if normal[0] < -1e-6 else None
-        support = min(1.0, fit.support_px / (FULL_SUPPORT_WIDTHS * max(x1 - x0, 1.0)))
-        estimate = NormalEstimate(normal, support * fit.agreement * fit.precision, "vanishing", len(facade),
-                                  float(fit.inliers.mean()), distance_m=-scale.z_m * facing)
+        estimate = replace(estimate, distance_m=-scale.z_m * facing)
         details = {"scale_cue": scale.cue, "depth_sigma_rel": scale.sigma_log,
                    "vanishing_column_px": "infinity" if fit.column_px is None else fit.column_px,
                    "normal_sigma_deg": math.degrees(fit.sigma_rad), "normal_support": support,

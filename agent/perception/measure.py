@@ -275,9 +275,12 @@ def _sign_image(quad: np.ndarray, extents: list, edges: tuple[float, float], edg
 
 def measure_poi(image: np.ndarray, depth_m: np.ndarray | None, intrinsics: Intrinsics, quad: np.ndarray,
                 normals: np.ndarray | None = None, sign_to_text: float | None = None,
-                geometry: Callable[[SignImage], SignGeometry] | None = None) -> Measurement:
+                geometry: Callable[[SignImage], SignGeometry] | None = None,
+                vanishing: Callable[[SignImage], NormalEstimate] | None = None) -> Measurement:
     """The PoiObservation of the sign in `quad`, with a confidence in [0, 1]. With `geometry` (a sign-geometry
-    source's measurement of this frame) the z-depth and normal come from it and `depth_m` is not read. Raises
+    source's measurement of this frame) the z-depth and normal come from it and `depth_m` is not read. With
+    `vanishing` (the facade's normal from its lines in this frame), a normal fitted to depth is replaced by that
+    one where it is the surer (a textureless wall gives stereo little to fit; its lines stay straight). Raises
     MeasureError (a reason for a person) when it cannot be measured."""
     extents = text_extents(image, quad)
     edges, edge_source = _edges_or_box(extents, quad)
@@ -305,6 +308,14 @@ def measure_poi(image: np.ndarray, depth_m: np.ndarray | None, intrinsics: Intri
             facade = beside or fit_facade_normal(facade_points(depth_m, intrinsics, quad), poi_xy)
     except FacadeError as exc:
         raise MeasureError(f"no facade normal: {exc}") from None
+    fitted = facade
+    if vanishing is not None and normals is None:
+        try:
+            lines = vanishing(_sign_image(quad, extents, edges, edge_source, sign_to_text))
+        except ValueError:  # too few lines: the fit stands
+            lines = None
+        if lines is not None and lines.confidence > facade.confidence:
+            facade = lines
     sign_height = (edges[0] + edges[1]) / 2.0 * (sign_to_text or 1.0)
     try:
         observation = PoiObservation(bearing=bearing, z_depth=z, normal=facade.normal,
@@ -315,6 +326,8 @@ def measure_poi(image: np.ndarray, depth_m: np.ndarray | None, intrinsics: Intri
                "normal_method": facade.method, "normal_confidence": facade.confidence, "normal_points": facade.points,
                "normal_inlier_share": facade.inlier_share, "text_edges_px": edges, "text_height_source": edge_source,
                "sign_to_text": sign_to_text, "centre_column_px": u}
+    if facade is not fitted:
+        details["fitted_normal_confidence"] = fitted.confidence
     return Measurement(observation, float(np.clip(depth_confidence * facade.confidence, 0.0, 1.0)), facade.method,
                        facade.confidence, details)
 

@@ -14,7 +14,7 @@ import math
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterable, Mapping
+from typing import TYPE_CHECKING, Iterable, Mapping
 
 import cv2
 import numpy as np
@@ -30,6 +30,9 @@ from agent.perception.tesseract_reader import TesseractReader, find_tesseract, u
 from agent.perception.text_detection import TextBox, TextDetector
 from agent.perception.text_recognition import TextRecognizer, rectified_crop
 from agent.kernel.interfaces import Frame
+
+if TYPE_CHECKING:
+    from agent.perception.geometric import GeometricDepth
 
 __all__ = ["Perception", "PoiSpec", "Sighting", "annotate"]
 
@@ -66,13 +69,15 @@ class Perception:
                  depth: DepthEstimator | SignGeometrySource,
                  normals: NormalEstimator | None = None, models: Mapping[str, str | Path] | None = None,
                  fallback: SignGeometrySource | None = None, fallback_below: float = 0.0,
-                 cross_check: float | None = None, known_names: Iterable[str] = ()) -> None:
+                 cross_check: float | None = None, vanishing: GeometricDepth | None = None,
+                 known_names: Iterable[str] = ()) -> None:
         """`models` may give the model paths by name ("det", "rec", "embedding"); otherwise they come from the
         config (det_model, rec_model, embedding_model) or, for the OCR models, the verified model folder.
         `fallback` measures the sign by geometry where the depth source cannot (no valid depth on it, no facade
         beside it) or measures it with a confidence under `fallback_below` and geometry does better; with
         `cross_check`, a confident measurement whose z-depth geometry, confident too, puts more than that share
-        away is replaced by geometry's (a network's scale is what it gets wrong most). The config's
+        away is replaced by geometry's (a network's scale is what it gets wrong most). `vanishing` (a geometric
+        source) gives a depth source's fitted facade normal a rival from the facade's lines. The config's
         `fallback_reader`, when set, must be usable here: ModelError otherwise, before any model is loaded.
         `known_names`: the text of every POI the robot knows, so that matching weighs the words that tell them
         apart."""
@@ -93,6 +98,7 @@ class Perception:
         self.depth = depth
         self.normals = normals
         self.fallback, self.fallback_below, self.cross_check = fallback, fallback_below, cross_check
+        self.vanishing = vanishing
         self.detector = TextDetector(onnx_session(paths["det"], "text detection model"), cfg.detection_threshold,
                                      cfg.box_threshold, cfg.min_text_height_px, cfg.multiscale)
         self.recognizer = TextRecognizer(onnx_session(paths["rec"], "text recognition model"))
@@ -198,16 +204,18 @@ class Perception:
     def _measure_with(self, source: DepthEstimator | SignGeometrySource, frame: Frame, image: np.ndarray,
                       match: PoiMatch, poi: PoiSpec, clock: "_Stopwatch") -> Measurement:
         with clock("depth"):
-            depth, geometry, normals = None, None, None
+            depth, geometry, normals, vanishing = None, None, None, None
             if isinstance(source, SignGeometrySource):  # measures the sign itself, in "measure"
                 geometry = functools.partial(source.sign_geometry, frame, board_height_m=poi.sign_height_m)
             else:
                 depth = source.depth(frame)
+                if self.vanishing is not None:
+                    vanishing = functools.partial(self.vanishing.facade_normal, frame)
             if self.normals is not None and source is self.depth:  # geometry has its own normal
                 normals = self.normals.normals(frame)
         with clock("measure"):
             return measure_poi(image, depth, frame.intrinsics, match.box.quad, normals, self.matcher.sign_to_text(poi),
-                               geometry)
+                               geometry, vanishing)
 
     def candidate_range_m(self, frame: Frame, candidate: PoiMatch) -> float | None:
         """z-depth of a candidate box that was not accepted (median over the box; for a sign-geometry source, from

@@ -12,6 +12,8 @@ camera:
   mount: {x_m: 0.10, y_m: 0.0, yaw_deg: 0.0, z_m: 0.30}
 depth:
   source: stereo
+perception:
+  vanishing_normals: true     # the facade normal from its lines too, where they are surer than the depth fit
 base:
   driver: create2
   port: /dev/ttyUSB0

@@ -19,6 +19,8 @@ depth:
     scale_sigma: 0.15
     spatial_sigma: 0.10
     normal_sigma_deg: 15
+perception:
+  vanishing_normals: true     # the facade normal from its lines too, where they are surer than the depth fit
 base:
   driver: sim
   wheel_radius_m: 0.05

@@ -85,7 +85,9 @@ class Variant:
 
     def robot_config(self, cfg: RobotConfig) -> RobotConfig:
         new = cfg.with_overrides(depth_source=self.depth, method=self.method)
-        new = replace(new, perception=replace(new.perception, normal_source=self.normal_source))
+        # the vanishing lines rival a fitted normal only (a normal net, emulated or not, gives its own)
+        new = replace(new, perception=replace(new.perception, normal_source=self.normal_source, vanishing_normals=(
+            new.perception.vanishing_normals and self.normal_source == "fit")))
         if self.normal_source == "sim":  # the emulated normal net errs ~15°: VERIFY cannot judge the angle finer
             new = replace(new, agent=replace(new.agent, verify_normal_tolerance_deg=NOISY_NORMALS_VERIFY_DEG))
         object.__setattr__(new, "source", cfg.source)
