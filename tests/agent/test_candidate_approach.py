@@ -6,10 +6,15 @@ again. A straight closer look reads it. Grand Hotel from (25.5, 1.5, 67.5°) is 
 "HOTEL" is within the approach's standoff, no closer look is possible, and its doubtful normal is right enough.
 Hugh Gimbap from (30, 4.8, 180°) is read at a grazing angle: closer looks keep it as oblique, so the last approach
 allowed goes to the viewpoint its doubtful normal gives (two straight looks failed the pair).
+
+The facade normals are fitted to stereo depth alone (`perception.vanishing_normals` off): with the vanishing
+lines' rival the first two candidates are no longer doubtful (Paris Baguette then reaches its viewpoint from the
+candidate's; Grand Hotel's 'HOTEL' is planned to, accurately, and is the hotel's other sign).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -26,6 +31,7 @@ pytestmark = pytest.mark.slow  # a whole episode each, ~15 s
 def _episode(world: str, poi: str, start_deg: tuple[float, float, float], seed: int, tmp_path):
     variant = select_variants("exact", "stereo", False)[0]  # the benchmark's exact/stereo
     cfg = variant.robot_config(load_robot_config(DEFAULT_ROBOT_CONFIG))
+    cfg = dataclasses.replace(cfg, perception=dataclasses.replace(cfg.perception, vanishing_normals=False))
     sim = SimSetup.build(cfg, load_world(WORLD_DIR / f"{world}.yaml"))
     x, y, yaw = start_deg
     result = run_episode(sim, poi=poi, start=(x, y, math.radians(yaw)), seed=seed, options=variant.options,
