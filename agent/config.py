@@ -167,7 +167,7 @@ class PerceptionConfig:
     normal_source: Literal["fit", "sim", "model"] = "fit"
     normal_model: str | None = None
     # With normal_source fit: the facade normal from its vanishing lines too (what depth.source geometric uses),
-    # kept where it is surer than the fit to depth. No model files; ~10 ms a measurement.
+    # kept where it is surer than the fit to depth. No model files; ~8 ms a measurement.
     vanishing_normals: bool = False
     fallback_reader: FallbackReaderConfig | None = None
 
