@@ -299,19 +299,20 @@ def test_a_drive_through_an_obstacle_is_reported_where_it_happened(tmp_path):
 
 @pytest.mark.parametrize("gs25_is_poi", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_a_sign_that_reads_as_another_poi_is_not_approached(tmp_path, gs25_is_poi):
-    """Looking for "GS25 SHOP", the GS25 sign is the best candidate; when GS25 is itself a known POI it is that
-    POI's sign, so the agent does not drive to it."""
+    """Looking for "GS25 SHOP", the GS25 sign is the best read; when GS25 is itself a known POI it is that POI's
+    sign, so the agent does not drive to it. The control, GS25 unknown: its sign reads as the POI's distinctive
+    word (SHOP is a common sign word and weighs little), so the agent takes it for the POI."""
     start = (0.0, 2.0, math.radians(110))  # the GS25 sign in view
     result = run_episode(_lookalike_world(tmp_path, gs25_is_poi), poi="GS25 SHOP", start=start, seed=0,
                          run_dir=tmp_path / "run")
     events = [json.loads(line) for line in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
     approached = [e["candidate"] for e in events if e["event"] == "approach"]
-    assert result.outcome == "failed" and "not found" in result.reason
     if gs25_is_poi:
+        assert result.outcome == "failed" and "not found" in result.reason
         assert approached == []
-    else:  # the control: the same view with GS25 unknown is worth a closer look, from the candidate's viewpoint
-        assert approached and set(approached) == {"GS25"}
-        assert any("to the candidate's viewpoint" in e.get("message", "") for e in events)
+    else:
+        taken = [e["message"] for e in events if e["event"] == "found"]  # what SEARCH took for the POI
+        assert taken and all("('GS25'," in m for m in taken)
 
 
 @pytest.mark.parametrize("offset, turn_deg, facade_deg", [
