@@ -20,6 +20,9 @@ class _Missing:
     def __repr__(self) -> str:
         return "<missing>"
 
+    def __reduce__(self) -> str:  # unpickled as the one MISSING, so `is MISSING` holds in another process too
+        return "MISSING"
+
 
 MISSING = _Missing()
 
@@ -52,6 +55,12 @@ class ConfigError(ValueError):
         super().__init__(f"{where}{'' if value is MISSING else ' = ' + shown(value)}: "
                          f"{cut(expected, MAX_EXPECTED_CHARS)}")
 
+    def __reduce__(self):
+        """Pickled as its problems (a worker pool sends errors between processes; the default would call
+        `__init__` with the message alone and fail in the receiving process)."""
+        return _unpickled, (self.source, self.key, self.value, self.expected,
+                            None if self.problems == (self,) else list(self.problems))
+
     @classmethod
     def of(cls, problems: list["ConfigError"]) -> "ConfigError":
         """One error carrying several problems, a line each."""
@@ -68,3 +77,7 @@ def display_path(path: str | os.PathLike[str]) -> str:
         return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
     except ValueError:
         return str(path)
+
+
+def _unpickled(source: str, key: str, value: Any, expected: str, problems: list[ConfigError] | None) -> ConfigError:
+    return ConfigError(source, key, value, expected) if problems is None else ConfigError.of(problems)

@@ -152,3 +152,18 @@ def test_the_schema_describes_what_build_accepts():
     assert props["colour"]["anyOf"][0]["prefixItems"] == [{"type": "integer"}] * 3
     assert props["device"]["anyOf"] == [{"type": "string", "minLength": 1}, {"type": "integer"}]
     assert required_keys(Robot) == {"name", "wheel", "link"}
+
+
+def test_a_config_error_crosses_processes_whole():
+    """A worker pool pickles a worker's exception to the parent: a ConfigError arrives with its message, its
+    attributes and every problem, and a missing value is still MISSING."""
+    from agent.kernel.config_error import MISSING
+
+    one = ConfigError("robot.yaml", "perception.vanishing_normals", True, "set normal_source: fit")
+    two = ConfigError.of([one, ConfigError("robot.yaml", "camera.width", MISSING, "a required key")])
+    for error in (one, two):
+        back = pickle.loads(pickle.dumps(error))
+        assert type(back) is ConfigError and str(back) == str(error)
+        assert [(p.source, p.key, p.value, p.expected) for p in back.problems] == \
+            [(p.source, p.key, p.value, p.expected) for p in error.problems]
+    assert pickle.loads(pickle.dumps(two)).problems[1].value is MISSING

@@ -93,7 +93,7 @@ class ViewMeasurer:
         from agent.perception.depth import FrameDepth
 
         mono = self.sim.cfg.with_overrides(depth_source="monocular")
-        mono = replace(mono, perception=replace(mono.perception, normal_source="sim"))
+        mono = replace(mono, perception=replace(mono.perception, normal_source="sim", vanishing_normals=False))
         return {"geometric": (self.geometric, None), "geometric-ground": (self.geometric, None),
                 "monocular": (make_depth_estimator(mono, simulated=True, seed=seed),
                               make_normal_estimator(mono, simulated=True, seed=seed)),
