@@ -22,7 +22,7 @@ from agent.geometry import (CameraMount, PathCommand, PoiObservation, bearing_fr
                             facing_normal, plan_path)
 from agent.kernel.poses import compose, wrap_angle
 from agent.perception.matching import PoiMatch
-from agent.perception.geometric import GROUND_CUE, two_view_depth
+from agent.perception.geometric import LEG_CUES, two_view_depth
 from agent.perception.pipeline import Perception, PoiSpec, Sighting
 from agent.perception.text_normalize import text_similarity
 from agent.kernel.run_log import RunLog
@@ -397,7 +397,7 @@ class Agent:
         obs = ctx.sighting.observation
         if obs is None:
             return self._failed(f"{ctx.target} could not be measured: {ctx.sighting.reason}")
-        if ctx.sighting.scale_cue == GROUND_CUE and not ctx.scale_leg_decided:
+        if ctx.sighting.scale_cue in LEG_CUES and not ctx.scale_leg_decided:
             leg = self._measuring_leg_m(obs)
             if leg is not None:
                 return self._measuring_leg(obs, leg)
@@ -440,11 +440,10 @@ class Agent:
         ctx = self.ctx
         ctx.measuring_legs += 1
         details = ctx.sighting.details
-        board = (f"; the board's height says {details['z_board_m']:.1f} m, which no ground line agrees with"
-                 if details.get("board_overruled") else "")
-        ctx.log.event("measuring_leg", f"  scale from the ground line only ({obs.z_depth:.1f} m{board}): measuring "
-                      f"it over a {leg_m:.2f} m drive toward {ctx.target}", distance_m=leg_m, z_ground_m=obs.z_depth,
-                      z_board_m=details.get("z_board_m") if board else None)
+        scale = (f"board ({details['z_board_m']:.1f} m) and ground ({details['z_ground_m']:.1f} m) disagree"
+                 if details.get("scale_disputed") else f"scale from the ground line only ({obs.z_depth:.1f} m)")
+        ctx.log.event("measuring_leg", f"  {scale}: measuring it over a {leg_m:.2f} m drive toward {ctx.target}",
+                      distance_m=leg_m, z_ground_m=details.get("z_ground_m"), z_board_m=details.get("z_board_m"))
         report = ctx.executor.drive(leg_m)
         ctx.log.event("motion", f"  drive {report.achieved:.2f} m (measuring leg)", primitive=report.as_dict())
         sighting = self._observe("measured")
@@ -475,7 +474,7 @@ class Agent:
         ratio instead (Z = sign size / λ): the final approach closes on the height ratio."""
         ctx = self.ctx
         sighting = ctx.sighting
-        if ctx.sign_size is None or sighting is None or sighting.scale_cue != GROUND_CUE:
+        if ctx.sign_size is None or sighting is None or sighting.scale_cue not in LEG_CUES:
             return
         ctx.sighting = replace(sighting, observation=with_measured_scale(sighting.observation, ctx.sign_size),
                                scale_cue=MEASURED_CUE)

@@ -22,7 +22,7 @@ from agent.app.recording import read_recording
 from agent.kernel.config_error import MISSING, ConfigError
 from agent.geometry import CameraMount, PoiObservation
 from agent.kernel.interfaces import Frame, Intrinsics
-from agent.perception.geometric import GROUND_CUE
+from agent.perception.geometric import LEG_CUES
 from agent.state_machine import observation_dict, plan_command, with_measured_scale
 
 # Measurements this close count as the same (the log rounds nothing, JSON keeps 17 digits).
@@ -125,7 +125,7 @@ def _replan(events: list[dict[str, Any]], observations: list[tuple[PoiObservatio
         elif e["event"] == "plan":
             row = PlanReplay(len(rows), e["t_s"], seen, line_of_sight, _command(e["command"]), None)
             obs, cue = observations[seen] if 0 <= seen < len(observations) else (None, None)
-            if obs is not None and sign_size is not None and cue == GROUND_CUE:
+            if obs is not None and sign_size is not None and cue in LEG_CUES:
                 obs = with_measured_scale(obs, sign_size)
             if obs is None:
                 row.error = "nothing to plan from: the replayed look measured no POI"

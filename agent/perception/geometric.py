@@ -36,9 +36,9 @@ Scale (the one number the normal leaves open: a sign's image height is fy H / Z)
 - board: a POI whose board height H is known (`PoiSpec.sign_height_m`): Z = fy H / h, h the sign's image height at
   its centre column;
 - both: the ground line nearest the board, when within AGREE_SIGMAS of their combined error (in log depth), is
-  averaged with it by inverse variance (`combine_scales`). When no line agrees, the image contradicts the board's
-  height (mis-measured, or the wall's foot hidden): the board is set aside (`board_overruled` in the details) and
-  the ground alone scales the sign, as for a POI with no board height, so the agent's measuring leg settles it.
+  averaged with it by inverse variance (`combine_scales`). When no line agrees, one of them is wrong (a
+  mis-measured board; a hidden foot, a plinth or a kerb taken for it): the nearer of the two is the sign's depth,
+  its cue "disputed", and the agent's measuring leg settles it as for a POI with no board height.
 
 Two views (a known drive toward the sign): `two_view_depth`.
 """
@@ -76,7 +76,9 @@ BOARD_SIGMA_FLOOR = 0.05     # one-sigma relative error of a board depth from th
                              # median |error| was 2.5 and 4 % in the two evaluated worlds (0.67 sigma)
 DEPTH_SCALE_REL = 0.05       # relative depth error at which the depth confidence halves
 AGREE_SIGMAS = 3.0
-GROUND_CUE = "ground"        # the scale cue of the ground alone, which a measuring leg replaces (agent.state_machine)
+GROUND_CUE = "ground"        # the scale cue of the ground alone ...
+DISPUTED_CUE = "disputed"    # ... and of a board and ground that disagree: the nearer of the two
+LEG_CUES = frozenset({GROUND_CUE, DISPUTED_CUE})  # scales a measuring leg replaces (agent.state_machine)
 
 
 class GeometryError(ValueError):
@@ -300,9 +302,10 @@ def combine_scales(board: ScaleCue | None, ground: list[ScaleCue]) -> ScaleCue:
     and averaged with it by inverse variance; every line within AGREE_SIGMAS could be the foot, so the confidence
     is divided by their number (brick courses under the sign leave it low). On both evaluated worlds the nearest
     line gave a third of the error of a likelihood-weighted mixture of the agreeing lines. When no line agrees, the
-    image contradicts the board's height (mis-measured, or the foot hidden): the board is set aside and the ground
-    alone gives a scale that errs near, for the agent's measuring leg to settle (a wrong board height must not
-    drive the robot)."""
+    board is mis-measured or the ground's lines are not the wall's foot (hidden, or a plinth, a kerb, a joint):
+    either can be wrong, so the nearer of the board's depth and the ground's alone is taken (cue "disputed"), for
+    the agent's measuring leg to settle; whichever is wrong, the robot stops short rather than drive at the
+    wall."""
     if board is not None:
         if not ground:
             return board
@@ -318,8 +321,12 @@ def combine_scales(board: ScaleCue | None, ground: list[ScaleCue]) -> ScaleCue:
     if not ground:
         raise GeometryError("no scale: the POI has no board height and no ground line shows below the sign")
     lowest = ground[0]
-    return ScaleCue(GROUND_CUE, lowest.z_m, lowest.sigma_log,
-                    lowest.confidence * _depth_confidence(lowest.sigma_log) / len(ground))
+    alone = ScaleCue(GROUND_CUE, lowest.z_m, lowest.sigma_log,
+                     lowest.confidence * _depth_confidence(lowest.sigma_log) / len(ground))
+    if board is None:
+        return alone
+    nearer = min(board, alone, key=lambda cue: cue.z_m)
+    return ScaleCue(DISPUTED_CUE, nearer.z_m, nearer.sigma_log, min(board.confidence, alone.confidence))
 
 
 def _depth_confidence(sigma_log: float) -> float:
@@ -414,5 +421,5 @@ class GeometricDepth:
                    "normal_sigma_deg": math.degrees(fit.sigma_rad), "normal_support": support,
                    "normal_agreement": fit.agreement, "ground_lines": len(ground),
                    "z_board_m": board.z_m if board else None, "z_ground_m": ground[0].z_m if ground else None,
-                   "board_overruled": board is not None and scale.cue == GROUND_CUE}
+                   "scale_disputed": scale.cue == DISPUTED_CUE}
         return SignGeometry(scale.z_m, estimate, scale.confidence, along_axis, scale.cue, details)

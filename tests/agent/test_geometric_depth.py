@@ -112,12 +112,14 @@ def test_many_agreeing_lines_leave_the_nearest_with_a_low_confidence():
     assert fused.confidence == pytest.approx(alone.confidence / 5)
 
 
-def test_a_board_no_ground_line_agrees_with_is_set_aside_for_the_ground_alone():
-    """The ground alone then: its lowest line, which errs near, for a measuring leg to settle."""
+def test_a_board_and_ground_that_disagree_give_the_nearer_depth_disputed():
+    """Either may be the wrong one: the nearer depth, for a measuring leg to settle, whichever cue gives it."""
     ground = [ScaleCue("ground", 7.0, 0.01, 1.0), ScaleCue("ground", 14.0, 0.01, 1.0)]
     cue = combine_scales(ScaleCue("board", 10.0, 0.04, 0.6), ground)
-    assert cue == combine_scales(None, ground)
-    assert cue.cue == "ground" and cue.z_m == 7.0
+    assert cue.cue == "disputed" and cue.z_m == 7.0 and cue.sigma_log == 0.01  # the ground's lowest line
+    far_ground = [ScaleCue("ground", 14.0, 0.01, 1.0), ScaleCue("ground", 20.0, 0.01, 1.0)]
+    cue = combine_scales(ScaleCue("board", 10.0, 0.04, 0.6), far_ground)
+    assert cue.cue == "disputed" and cue.z_m == 10.0 and cue.sigma_log == 0.04  # the board
 
 
 def test_one_cue_alone():
@@ -291,19 +293,19 @@ def test_a_candidate_is_measured_without_the_pois_board_height(worlds, perceptio
     assert measured.observation.z_depth == pytest.approx(z_true, rel=0.02)
 
 
-def test_a_wrong_board_height_is_overruled_by_the_ground(worlds, perception):
-    """A board height saying the sign is 40 % nearer than it is agrees with no line under it, so the ground alone
-    gives the depth (here the wall's foot is its lowest line: see test_the_ground_line_alone), and the sighting says
-    the board was set aside."""
+def test_a_wrong_board_height_is_disputed_by_the_ground(worlds, perception):
+    """A board height saying the sign is 40 % nearer than it is agrees with no line under it (here the wall's foot is
+    the lowest: see test_the_ground_line_alone): the sighting says the scale is disputed and takes the nearer depth,
+    the board's, for the agent's measuring leg to settle."""
     world, renderer, camera_height = worlds["arcade_sim"]
     frame, _, _, z_true = render_view(worlds, "arcade_sim", "Tous les Jours", 1.0, 0, 0)
     perception.depth = GeometricDepth(camera_height)
     sign = world.sign("Tous les Jours")
     poi = replace(_poi(world, renderer, "Tous les Jours"), sign_height_m=0.6 * sign.height_m)
     s = perception.observe(frame, poi)
-    assert s.scale_cue == "ground" and s.details["board_overruled"]
-    assert s.details["z_board_m"] == pytest.approx(0.6 * z_true, rel=0.1)
-    assert s.observation.z_depth == pytest.approx(z_true, rel=0.02)
+    assert s.scale_cue == "disputed" and s.details["scale_disputed"]
+    assert s.details["z_ground_m"] == pytest.approx(z_true, rel=0.02)
+    assert s.observation.z_depth == pytest.approx(s.details["z_board_m"]) == pytest.approx(0.6 * z_true, rel=0.1)
 
 
 def test_the_facade_plane_gives_the_depth_on_the_optical_axis(worlds, perception):

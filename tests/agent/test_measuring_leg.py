@@ -107,9 +107,10 @@ def test_a_run_with_a_measuring_leg_replays_its_observations_and_plans(tmp_path)
     assert out["identical"] == out["replayed"] and out["plans_identical"] == out["plans"] >= 1
 
 
-def test_a_board_height_the_image_contradicts_is_set_aside_and_the_leg_measures_the_scale(tmp_path):
-    """A board measured 40 % too small says the sign is 40 % nearer than it is; no line under it agrees, so the run
-    goes on as if the height were unknown: a measuring leg, then the viewpoint (never a drive on the wrong scale)."""
+def test_a_board_height_the_image_contradicts_is_disputed_and_the_leg_measures_the_scale(tmp_path):
+    """A board measured 40 % too small says the sign is 40 % nearer than it is; no line under it agrees, so the scale
+    is disputed: the nearer depth (the board's) bounds a measuring leg, and the leg's own measurement takes the run
+    to the viewpoint (never a drive on the wrong scale)."""
     cfg = load_robot_config(DEFAULT_ROBOT_CONFIG).with_overrides(depth_source="geometric")
     sim = SimSetup.build(cfg, load_world(TINY_WORLD))
     wrong = dataclasses.replace(sim.pois["CU"], sign_height_m=0.6 * sim.world.sign("CU").height_m)
@@ -117,8 +118,9 @@ def test_a_board_height_the_image_contradicts_is_set_aside_and_the_leg_measures_
     result = run_episode(sim, poi="CU", start=FACING_CU, seed=0, run_dir=tmp_path, record=False)
     events = _events(tmp_path)
     leg = next(e for e in events if e["event"] == "measuring_leg")
-    assert "no ground line agrees with" in leg["message"]
+    assert "disagree" in leg["message"]
     truth = _true_z_depth(sim, FACING_CU, "CU")
     assert leg["z_board_m"] == pytest.approx(0.6 * truth, rel=0.1)
+    assert next(e for e in events if e["event"] in ("scale_measured", "scale_unmeasured"))["event"] == "scale_measured"
     assert result.outcome == "done", result.reason
     assert result.position_error_m < 0.5 and result.heading_error_deg < 5
