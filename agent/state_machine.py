@@ -95,7 +95,7 @@ class AgentContext:
     approaches: int = 0
     thorough: bool = False  # every observation detects at every scale over the whole frame
     line_of_sight_driven: bool = False  # once per run, for a doubtful normal
-    scale_leg_decided: bool = False  # once per run, for a scale from the ground line only: a leg, or none needed
+    scale_leg_decided: bool = False  # once per run, for a ground-only or disputed scale: a leg, or none needed
     measuring_legs: int = 0  # driven
     sign_size: float | None = None  # z-depth x height ratio of the target, from the measuring leg (scale-free)
     normal_change_rad: float | None = None  # how far the facade normal moved over the last centring turn
@@ -422,15 +422,15 @@ class Agent:
 
     def _measuring_leg_m(self, obs: PoiObservation) -> float | None:
         """How far to drive toward the sign to measure its scale (None: no leg). Never nearer than the optimal
-        viewpoint as the height ratio predicts it (Z_opt = Z λ / λ_opt, with the ground line's Z, which errs near
-        rather than far), nor longer than `agent.parallax_leg_m` or `executor.max_drive_m`."""
+        viewpoint as the height ratio predicts it (Z_opt = Z λ / λ_opt, with the ground's Z or a dispute's nearer one,
+        which err near rather than far), nor longer than `agent.parallax_leg_m` or `executor.max_drive_m`."""
         ctx = self.ctx
         room = obs.z_depth * (1.0 - obs.height_ratio / ctx.cfg.planner.optimal_ratio)
         leg = min(ctx.cfg.agent.parallax_leg_m, room, ctx.cfg.executor.max_drive_m or math.inf)
         ctx.scale_leg_decided = True
         if leg < MIN_MEASURING_LEG_M:
-            ctx.log.event("measuring_leg_skipped", "  scale from the ground line only, but the sign is about at "
-                          "its viewpoint's distance: no measuring leg", room_m=room)
+            ctx.log.event("measuring_leg_skipped", "  scale unsettled (ground only or disputed), but the sign is "
+                          "about at its viewpoint's distance: no measuring leg", room_m=room)
             return None
         return leg
 
@@ -459,7 +459,7 @@ class Agent:
             return self._failed(f"{ctx.target}: {exc}")
         if depth.sigma_after_m > MAX_MEASURED_SIGMA_REL * depth.z_after_m:  # a far sign grows too little to tell
             ctx.log.event("scale_unmeasured", f"  measuring leg inconclusive: {depth.z_after_m:.1f} ± "
-                          f"{depth.sigma_after_m:.1f} m; planning from the ground line's scale",
+                          f"{depth.sigma_after_m:.1f} m; planning from the unsettled scale, which errs near",
                           z_m=depth.z_after_m, sigma_m=depth.sigma_after_m)
             return State.CENTRALIZE
         ctx.sign_size = depth.z_after_m * sighting.observation.height_ratio

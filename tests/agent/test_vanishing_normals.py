@@ -18,6 +18,7 @@ from agent.kernel.interfaces import Frame, Intrinsics
 from agent.perception.geometric import GeometricDepth
 from agent.perception.measure import measure_poi
 from configs import WORLD_DIR
+from tests.agent.test_facade_planes import _error_deg
 
 INTR = Intrinsics.from_fov(640, 480, math.radians(70))
 CAMERA_HEIGHT_M = 1.0
@@ -49,10 +50,6 @@ def _stereo_view(street, name: str, distance_m: float, angle_deg: float, frame_i
     truth = np.array([c * sign.normal[0] + s * sign.normal[1], -s * sign.normal[0] + c * sign.normal[1]])
     frame = Frame(render.color, INTR, 0.0, depth_m=matcher.depth(render.color, right))
     return frame, view.quad.astype(np.float32), truth
-
-
-def _error_deg(normal, truth) -> float:
-    return math.degrees(math.acos(min(1.0, abs(float(np.dot(normal, truth))))))
 
 
 def _both(frame: Frame, quad: np.ndarray):
